@@ -1,0 +1,1 @@
+"""resdob.firmware_bridge."""

@@ -1,0 +1,82 @@
+"""The ``resdob`` command line: one entry point, one module per subcommand.
+
+Each module in :mod:`resdob.app.commands` defines ``HELP``,
+``configure(parser)`` and ``run(args) -> dict``. ``run`` prints human-readable
+progress and returns a JSON-ready summary; with ``--json`` that summary is the
+last line of output, for scripts. A summary may carry ``"exit_code"``.
+Wrong arguments exit with status 2 (argparse), as do inputs rejected with
+:class:`~resdob.core.InvalidInputError`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from resdob import __version__
+from resdob.core import ResdobError
+
+COMMANDS = ("train", "eval", "bench", "perf", "hil", "verify")
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _jsonable(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None if math.isnan(obj) else ("inf" if obj > 0 else "-inf")
+    return obj
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full parser, with every subcommand's options."""
+    parser = argparse.ArgumentParser(
+        prog="resdob",
+        description="Safe RL with residual-model + disturbance-observer robust CBFs (RES-DOB-CBF).",
+    )
+    parser.add_argument("--version", action="version", version=f"resdob {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMANDS:
+        mod = importlib.import_module(f"resdob.app.commands.{name}_cmd")
+        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+        p.add_argument("--json", action="store_true", help="print a JSON summary as the last line of output")
+        mod.configure(p)
+        p.set_defaults(_module=mod)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the process exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        summary = args._module.run(args)
+    except ResdobError as err:
+        print(f"resdob {args.command}: error: {err}", file=sys.stderr)
+        summary = {"command": args.command, "error": str(err), "exit_code": 2}
+    except KeyboardInterrupt:
+        print(f"resdob {args.command}: interrupted", file=sys.stderr)
+        summary = {"command": args.command, "error": "interrupted", "exit_code": 130}
+    summary = {"command": args.command, **summary}
+    code = int(summary.get("exit_code", 0))
+    summary["exit_code"] = code
+    if args.json:
+        sys.stdout.flush()
+        print(json.dumps(_jsonable(summary), sort_keys=True))
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

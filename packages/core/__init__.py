@@ -1,0 +1,82 @@
+"""Typed interfaces every resdob package shares.
+
+``dynamics``, ``estimation``, ``learning`` and ``safety`` depend on this package
+only and meet through these Protocols and frozen dataclasses.
+"""
+
+from resdob.core.config import (
+    add_config_arguments,
+    config_from_args,
+    config_from_dict,
+    config_to_dict,
+    option,
+)
+from resdob.core.estimation import (
+    DisturbanceEstimate,
+    DisturbanceObserver,
+    ResidualModel,
+    TransitionBatch,
+    ZeroResidual,
+)
+from resdob.core.model import ControlAffineModel, ControlBounds, Plant, Policy, xdot
+from resdob.core.records import Clock, EnvStep, ManualClock, MonotonicClock
+from resdob.core.safety import (
+    Circle,
+    FilterResult,
+    HalfPlane,
+    MovingCircle,
+    SafetyContext,
+    SafetyFilter,
+    SafetySpec,
+)
+from resdob.core.types import (
+    NS_PER_S,
+    AnyArray,
+    FloatArray,
+    InvalidInputError,
+    ResdobError,
+    TimeNs,
+    as_state,
+    is_finite,
+    ns_to_seconds,
+    seconds_to_ns,
+)
+
+__all__ = [
+    "NS_PER_S",
+    "AnyArray",
+    "Circle",
+    "Clock",
+    "ControlAffineModel",
+    "ControlBounds",
+    "DisturbanceEstimate",
+    "DisturbanceObserver",
+    "EnvStep",
+    "FilterResult",
+    "FloatArray",
+    "HalfPlane",
+    "InvalidInputError",
+    "ManualClock",
+    "MonotonicClock",
+    "MovingCircle",
+    "Plant",
+    "Policy",
+    "ResdobError",
+    "ResidualModel",
+    "SafetyContext",
+    "SafetyFilter",
+    "SafetySpec",
+    "TimeNs",
+    "TransitionBatch",
+    "ZeroResidual",
+    "add_config_arguments",
+    "as_state",
+    "config_from_args",
+    "config_from_dict",
+    "config_to_dict",
+    "is_finite",
+    "ns_to_seconds",
+    "option",
+    "seconds_to_ns",
+    "xdot",
+]

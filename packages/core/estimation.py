@@ -1,0 +1,129 @@
+"""Interfaces for disturbance estimation and residual model learning.
+
+The residual model and the disturbance observer meet the safety filter here:
+the filter asks the residual for ``Δf, Δg`` and the observer for ``d̂`` and its
+error bound ``γ``, and never knows how either was obtained.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from resdob.core.types import FloatArray, InvalidInputError, TimeNs
+
+
+@dataclass(frozen=True)
+class DisturbanceEstimate:
+    """One output of a disturbance observer.
+
+    Attributes:
+        t_ns: Time of the estimate (integer ns, the observer's clock).
+        d_hat: Estimated lumped disturbance in state-derivative units, shape
+            ``(n,)`` or ``(N, n)`` for a batch.
+        bound: Guaranteed bound ``γ`` on ``‖d̂ − d‖₂`` (same units); a float, or
+            shape ``(N,)`` for a batch. ``inf`` when no assumptions are declared
+            or the observer has not converged yet (``t < T``).
+        fault: ``None`` when healthy; otherwise a short reason (e.g. "non-finite
+            input") after which the observer reset itself. Consumers must treat
+            a faulted estimate as ``d̂ = 0`` with ``bound = inf``.
+    """
+
+    t_ns: TimeNs
+    d_hat: FloatArray
+    bound: float | FloatArray
+    fault: str | None = None
+
+    @property
+    def healthy(self) -> bool:
+        """True when no fault was reported."""
+        return self.fault is None
+
+
+@runtime_checkable
+class DisturbanceObserver(Protocol):
+    """A disturbance observer running on integer-ns timestamps."""
+
+    def reset(self, t_ns: TimeNs, x: FloatArray) -> None:
+        """Restart at time ``t_ns`` from measured state ``x`` with ``d̂ = 0``."""
+        ...
+
+    def update(self, t_ns: TimeNs, x: FloatArray, u: FloatArray) -> DisturbanceEstimate:
+        """Take measured state ``x`` at ``t_ns`` and the control ``u`` applied since
+        the previous update; return the estimate valid from ``t_ns``."""
+        ...
+
+    @property
+    def estimate(self) -> DisturbanceEstimate:
+        """The latest estimate (``d̂ = 0``, ``bound = inf`` before any update)."""
+        ...
+
+
+@dataclass(frozen=True)
+class TransitionBatch:
+    """Transitions for residual learning, all float64.
+
+    Attributes:
+        x: States at the start of each transition, shape ``(B, n)``.
+        u: Controls applied over the transition, shape ``(B, m)``.
+        x_next: States at the end, shape ``(B, n)``.
+        dt_s: Duration of each transition in seconds, shape ``(B,)``, all > 0.
+    """
+
+    x: FloatArray
+    u: FloatArray
+    x_next: FloatArray
+    dt_s: FloatArray = field(default_factory=lambda: np.zeros(0))
+
+    def __post_init__(self) -> None:
+        x, u, xn, dt = (np.asarray(a, dtype=np.float64) for a in (self.x, self.u, self.x_next, self.dt_s))
+        if x.ndim != 2 or xn.shape != x.shape or u.ndim != 2 or u.shape[0] != x.shape[0]:
+            raise InvalidInputError(
+                f"TransitionBatch: need x, x_next (B, n) and u (B, m); got {x.shape}, {xn.shape}, {u.shape}"
+            )
+        if dt.shape != (x.shape[0],) or not np.all(dt > 0):
+            raise InvalidInputError(f"TransitionBatch: dt_s must be (B,) and positive, got {dt}")
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u)) and np.all(np.isfinite(xn))):
+            raise InvalidInputError("TransitionBatch: non-finite values")
+
+    def __len__(self) -> int:
+        return int(np.asarray(self.x).shape[0])
+
+
+@runtime_checkable
+class ResidualModel(Protocol):
+    """A learnt correction ``Δf(x) + Δg(x)·u`` to a nominal model."""
+
+    def delta_f(self, x: FloatArray) -> FloatArray:
+        """Drift residual, shape ``(n,)`` or ``(N, n)``."""
+        ...
+
+    def delta_g(self, x: FloatArray) -> FloatArray:
+        """Input-matrix residual, shape ``(n, m)`` or ``(N, n, m)``."""
+        ...
+
+    def update(self, batch: TransitionBatch) -> float:
+        """One online learning step on ``batch``; returns the training loss."""
+        ...
+
+
+@dataclass(frozen=True)
+class ZeroResidual:
+    """The residual of a method without residual learning: always zero."""
+
+    state_dim: int
+    control_dim: int
+
+    def delta_f(self, x: FloatArray) -> FloatArray:
+        """Zeros shaped like ``x``."""
+        return np.zeros(np.shape(x), dtype=np.float64)
+
+    def delta_g(self, x: FloatArray) -> FloatArray:
+        """Zeros of shape ``(..., n, m)``."""
+        return np.zeros((*np.shape(x), self.control_dim), dtype=np.float64)
+
+    def update(self, batch: TransitionBatch) -> float:
+        """Nothing to learn."""
+        return 0.0

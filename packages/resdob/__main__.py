@@ -1,0 +1,5 @@
+"""``python -m resdob`` runs the CLI."""
+
+from resdob.app.cli import main
+
+raise SystemExit(main())
