@@ -91,9 +91,18 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str
 def config_from_args(cls: type[T], ns: argparse.Namespace, prefix: str = "") -> T:
     """Build ``cls`` from parsed args; unset flags keep the dataclass default.
 
+    A nested config field starts from its default factory (e.g. a
+    ``ResidualConfig(rows=...)`` chosen by the enclosing config), not from the
+    nested class's own defaults.
+
     Raises:
         InvalidInputError: When ``__post_init__`` rejects the values.
     """
+    return _from_args(cls, ns, prefix, None)
+
+
+def _from_args(cls: type[T], ns: argparse.Namespace, prefix: str, base: Any) -> T:
+    """Build ``cls`` from the flags given, starting from ``base`` (or the class defaults)."""
     hints = get_type_hints(cls)
     values: dict[str, Any] = {}
     for fld in dataclasses.fields(cls):  # type: ignore[arg-type]
@@ -101,11 +110,21 @@ def config_from_args(cls: type[T], ns: argparse.Namespace, prefix: str = "") -> 
             continue
         tp, _ = _unwrap_optional(hints[fld.name])
         if dataclasses.is_dataclass(tp):
-            values[fld.name] = config_from_args(typing.cast(type, tp), ns, prefix=f"{prefix}{fld.name}-")
+            # A nested config starts from the enclosing default (the field's default
+            # factory, or the base's value), so only the flags given replace fields.
+            if base is not None:
+                inner = getattr(base, fld.name)
+            elif fld.default_factory is not dataclasses.MISSING:
+                inner = fld.default_factory()
+            else:
+                inner = None
+            values[fld.name] = _from_args(typing.cast(type, tp), ns, f"{prefix}{fld.name}-", inner)
             continue
         value = getattr(ns, _dest(prefix, fld.name), None)
         if value is not None:
             values[fld.name] = tuple(value) if isinstance(value, list) else value
+        elif base is not None:
+            values[fld.name] = getattr(base, fld.name)
     return cls(**values)
 
 

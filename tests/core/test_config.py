@@ -33,6 +33,7 @@ class Outer:
     robust: bool = option(True, help="use the robust margin")
     gains: tuple[float, ...] = option((1.0, 2.0), help="per-channel gains")
     inner: Inner = option(factory=Inner, help="nested")
+    tuned: Inner = option(factory=lambda: Inner(a=5.0), help="nested with a non-default factory")
 
 
 def _parse(argv):
@@ -48,6 +49,11 @@ def test_defaults_come_from_the_dataclass():
 def test_flags_override_and_nest():
     cfg = _parse(["--steps", "7", "--method", "res-dob-cbf", "--no-robust", "--gains", "3", "4", "5", "--inner-a", "2"])
     assert cfg == Outer(steps=7, method="res-dob-cbf", robust=False, gains=(3.0, 4.0, 5.0), inner=Inner(a=2.0))
+
+
+def test_nested_config_starts_from_its_default_factory():
+    assert _parse([]).tuned == Inner(a=5.0)
+    assert _parse(["--tuned-a", "7"]).tuned == Inner(a=7.0)
 
 
 def test_bad_choice_exits_2():
