@@ -150,6 +150,19 @@ class Plant(Protocol):
         """Current state in the nominal layout, shape ``(n,)``."""
         ...
 
+    @property
+    def t_ns(self) -> int:
+        """Plant time, integer ns."""
+        ...
+
+    def state_derivative(self, u: FloatArray) -> FloatArray:
+        """True ``ẋ`` in the nominal layout at the current state under ``u``.
+
+        This is what makes the lumped disturbance ``d = ẋ_true − (f̂ + ĝu)``
+        computable at any step, so tests can check an observer against the truth.
+        """
+        ...
+
     def reset(self, x0: FloatArray, t_ns: int = 0) -> None:
         """Place the robot at nominal-layout state ``x0`` at time ``t_ns``."""
         ...

@@ -8,6 +8,7 @@ aliases below are deliberately loose.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -70,16 +71,27 @@ def as_state(
     Raises:
         InvalidInputError: Wrong shape, or non-finite float values.
     """
-    arr = np.asarray(x)
-    if arr.dtype != object:
-        arr = np.asarray(arr, dtype=np.float64)
+    if type(x) is np.ndarray and x.dtype == np.float64:
+        arr = x  # hot path: already float64, no copy, no conversion
+    else:
+        arr = np.asarray(x)
+        if arr.dtype != object:
+            arr = np.asarray(arr, dtype=np.float64)
     shape_ok = (arr.ndim == 1 and arr.shape[0] == dim) or (allow_batch and arr.ndim == 2 and arr.shape[1] == dim)
     if not shape_ok:
         expected = f"({dim},)" + (f" or (N, {dim})" if allow_batch else "")
         raise InvalidInputError(f"{owner}: {what} must have shape {expected}, got {arr.shape}")
-    if check_finite and arr.dtype != object and not np.all(np.isfinite(arr)):
+    if check_finite and arr.dtype != object and not _all_finite(arr):
         raise InvalidInputError(f"{owner}: {what} holds non-finite values: {arr!r}")
     return arr
+
+
+def _all_finite(arr: FloatArray) -> bool:
+    # The sum is a cheap screen (NaN/inf propagate); only when it is not finite, which
+    # may also be overflow of huge finite values, is the exact check needed.
+    if arr.ndim == 1 and math.isfinite(arr.sum()):
+        return True
+    return bool(np.isfinite(arr).all())
 
 
 def is_finite(*arrays: Any) -> bool:
