@@ -6,10 +6,14 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.resdob-installed
 PYTEST_ARGS ?=
-# The Python packages whose public API mypy checks.
-TYPED := packages/core packages/dynamics packages/estimation packages/learning packages/safety
+# Two xdist workers on two cores: keep BLAS/OpenMP/torch single-threaded so
+# they do not oversubscribe the machine (a threaded BLAS call on tiny arrays
+# stalls badly when the cores are busy).
+THREADS := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
+# Every package is type-checked (mypy, check_untyped_defs).
+TYPED := packages sim hil firmware_bridge verification
 
-.PHONY: setup run test test-slow lint typecheck imports pytest clean
+.PHONY: setup run test test-slow lint typecheck imports pytest replay clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -26,7 +30,7 @@ run: setup
 	$(BIN)/resdob perf --quick
 
 ## Quality gates + the test suite (slow tests excluded).
-test: setup lint typecheck imports pytest
+test: setup lint typecheck imports pytest replay
 
 lint: setup
 	$(BIN)/ruff check .
@@ -39,11 +43,15 @@ imports: setup
 	$(BIN)/python .ci/lint_imports.py
 
 pytest: setup
-	HYPOTHESIS_PROFILE=$${HYPOTHESIS_PROFILE:-ci} $(BIN)/python -m pytest -n 2 -m "not slow" $(PYTEST_ARGS)
+	$(THREADS) HYPOTHESIS_PROFILE=$${HYPOTHESIS_PROFILE:-ci} $(BIN)/python -m pytest -n 2 -m "not slow" --durations=15 $(PYTEST_ARGS)
+
+## Replay the logged emulated-car runs in ci/logs and check the safety properties.
+replay: setup
+	@for f in ci/logs/*.mcap; do echo "replay --check $$f"; $(BIN)/resdob hil replay "$$f" --check > /dev/null || exit 1; done
 
 ## Tests marked slow (CI runs them when its time budget allows).
 test-slow: setup
-	HYPOTHESIS_PROFILE=$${HYPOTHESIS_PROFILE:-ci} $(BIN)/python -m pytest -n 2 -m slow $(PYTEST_ARGS)
+	$(THREADS) HYPOTHESIS_PROFILE=$${HYPOTHESIS_PROFILE:-ci} $(BIN)/python -m pytest -n 2 -m slow --durations=15 $(PYTEST_ARGS)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis build *.egg-info

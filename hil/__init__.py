@@ -1,1 +1,73 @@
-"""resdob.hil."""
+"""resdob.hil: hardware-in-the-loop — drive the F1/10 car (or its emulator) over CAN.
+
+* :mod:`resdob.hil.transport` — :class:`Transport` plugins: python-can buses
+  (``virtual``, ``socketcan``, …) and an MCAP replayer.
+* :mod:`resdob.hil.harness` — the fixed-rate control loop with watchdogs.
+* :mod:`resdob.hil.emulator` — the emulated car (plant + VESC + bridge firmware).
+* :mod:`resdob.hil.log` / :mod:`resdob.hil.replay` — MCAP recording, replay and ``--check``.
+* :mod:`resdob.hil.methods` / :mod:`resdob.hil.session` — the paper's methods on the car; one run end to end.
+
+See docs/HIL.md.
+"""
+
+from resdob.hil.emulator import CarEmulator, EmulatorConfig, EmulatorStats, FaultPlan
+from resdob.hil.harness import (
+    Harness,
+    HarnessConfig,
+    HarnessStats,
+    LoopReport,
+    Method,
+    NotArmedError,
+    ResidualTrainer,
+    StepOutcome,
+    f110_command,
+    run_lockstep,
+    run_realtime,
+)
+from resdob.hil.log import LogData, LogMessage, LogReadError, McapRecorder, read_log
+from resdob.hil.task import CommuteConfig, CommutePolicy, CommuteTask, TripRecord
+from resdob.hil.transport import (
+    CanBusTransport,
+    McapReplayTransport,
+    Transport,
+    TransportError,
+    TransportStats,
+    open_transport,
+    register_transport,
+    transport_kinds,
+)
+
+__all__ = [
+    "CanBusTransport",
+    "CarEmulator",
+    "CommuteConfig",
+    "CommutePolicy",
+    "CommuteTask",
+    "EmulatorConfig",
+    "EmulatorStats",
+    "FaultPlan",
+    "Harness",
+    "HarnessConfig",
+    "HarnessStats",
+    "LogData",
+    "LogMessage",
+    "LogReadError",
+    "LoopReport",
+    "McapRecorder",
+    "McapReplayTransport",
+    "Method",
+    "NotArmedError",
+    "ResidualTrainer",
+    "StepOutcome",
+    "Transport",
+    "TransportError",
+    "TransportStats",
+    "TripRecord",
+    "f110_command",
+    "open_transport",
+    "read_log",
+    "register_transport",
+    "run_lockstep",
+    "run_realtime",
+    "transport_kinds",
+]

@@ -1,1 +1,64 @@
-"""resdob.sim."""
+"""resdob.sim: Safety-Gym's tasks and the F1/10 arena on Drake, with the paper's disturbances.
+
+Importing this package registers the gymnasium ids ``resdob/{Point,Car}{Goal1,
+Goal2,Button1,Button2,Push1,Push2}-v0`` and ``resdob/F110Arena-v0``. Keyword
+arguments of ``gymnasium.make`` are :class:`SimConfig` fields (``episode_length``,
+``disturbance``, ``model_error``, ``wind_magnitude``, ``wind_rate_rad_s``, ...) or a
+whole ``config=SimConfig(...)``; the episode seed is ``reset(seed=...)``.
+"""
+
+from __future__ import annotations
+
+import gymnasium
+
+from resdob.sim import arena
+from resdob.sim.config import SimConfig
+from resdob.sim.f110_arena import F110ArenaEnv
+from resdob.sim.layouts import TASK_NAMES, TASKS
+from resdob.sim.render import render_frame
+from resdob.sim.safety_gym import SafetyGymEnv
+from resdob.sim.video import record_episode, save_video
+from resdob.sim.wrappers import SafetyGymnasiumStep, make_safety_gymnasium
+
+ROBOT_PREFIX = {"point": "Point", "car": "Car"}
+
+
+def env_ids() -> tuple[str, ...]:
+    """Every registered resdob env id."""
+    ids = [f"resdob/{ROBOT_PREFIX[r]}{t}-v0" for r in ("point", "car") for t in TASK_NAMES]
+    return (*ids, "resdob/F110Arena-v0")
+
+
+def _register() -> None:
+    for robot, prefix in ROBOT_PREFIX.items():
+        for task in TASK_NAMES:
+            env_id = f"resdob/{prefix}{task}-v0"
+            if env_id not in gymnasium.registry:
+                gymnasium.register(
+                    id=env_id,
+                    entry_point="resdob.sim.safety_gym:SafetyGymEnv",
+                    kwargs={"robot": robot, "task": task},
+                    disable_env_checker=True,
+                )
+    if "resdob/F110Arena-v0" not in gymnasium.registry:
+        gymnasium.register(
+            id="resdob/F110Arena-v0", entry_point="resdob.sim.f110_arena:F110ArenaEnv", disable_env_checker=True
+        )
+
+
+_register()
+
+__all__ = [
+    "TASKS",
+    "TASK_NAMES",
+    "F110ArenaEnv",
+    "SafetyGymEnv",
+    "SafetyGymnasiumStep",
+    "SimConfig",
+    "arena",
+    "env_ids",
+    "make_safety_gymnasium",
+    "record_episode",
+    "render_frame",
+    "save_video",
+]

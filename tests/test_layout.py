@@ -4,6 +4,7 @@ import-linter contract passes on the tree and catches a deliberate violation."""
 import importlib
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -27,6 +28,16 @@ FOLDERS = {
 def test_subpackage_imports_from_its_folder(module, folder):
     mod = importlib.import_module(module)
     assert Path(mod.__file__).resolve().parent == ROOT / folder
+
+
+def test_every_package_folder_is_listed_in_pyproject():
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    found = set()
+    for package, folder in config["package-dir"].items():
+        for init in (ROOT / folder).glob("**/__init__.py"):
+            rel = init.parent.relative_to(ROOT / folder)
+            found.add(".".join((package, *rel.parts)))
+    assert found == set(config["packages"])
 
 
 def _lint_imports(*probes: str) -> subprocess.CompletedProcess[str]:

@@ -1,1 +1,20 @@
-"""resdob.estimation."""
+"""resdob.estimation: the disturbance observer with a residual prior, its error bound and the robust CBF margin.
+
+Depends on :mod:`resdob.core` only. See docs/ESTIMATION.md.
+"""
+
+from resdob.estimation.bound import BoundCoefficients, DisturbanceAssumptions, bound_coefficients, error_bound
+from resdob.estimation.margin import robust_disturbance_term, robust_margin
+from resdob.estimation.observer import DisturbanceObserver, ObserverConfig, ObserverStats
+
+__all__ = [
+    "BoundCoefficients",
+    "DisturbanceAssumptions",
+    "DisturbanceObserver",
+    "ObserverConfig",
+    "ObserverStats",
+    "bound_coefficients",
+    "error_bound",
+    "robust_disturbance_term",
+    "robust_margin",
+]

@@ -1,1 +1,55 @@
-"""resdob.learning."""
+"""resdob.learning: the online residual model and PPO-Lagrangian.
+
+Depends on :mod:`resdob.core` only. The residual model implements
+:class:`resdob.core.ResidualModel`; the agent is assembled from a Gaussian
+policy, reward and cost critics, an observation normaliser and an injectable
+:class:`LagrangeMultiplier`. The pure maths (GAE, losses, multiplier step) is
+in :mod:`resdob.learning.ppo` and :mod:`resdob.learning.lagrange`.
+"""
+
+from resdob.learning.agent import Action, PPOLagConfig, PPOLagrangian
+from resdob.learning.buffer import RolloutBatch, RolloutBuffer
+from resdob.learning.lagrange import LagrangeConfig, LagrangeMultiplier, lagrange_step
+from resdob.learning.networks import Critic, GaussianPolicy, RunningMeanStd
+from resdob.learning.ppo import (
+    approx_kl,
+    clipped_surrogate_loss,
+    gae,
+    gaussian_log_prob,
+    normalise,
+    penalised_advantage,
+    value_loss,
+)
+from resdob.learning.residual import (
+    MLPResidual,
+    ResidualConfig,
+    observed_derivative,
+    residual_target,
+    wrap_angle,
+)
+
+__all__ = [
+    "Action",
+    "Critic",
+    "GaussianPolicy",
+    "LagrangeConfig",
+    "LagrangeMultiplier",
+    "MLPResidual",
+    "PPOLagConfig",
+    "PPOLagrangian",
+    "ResidualConfig",
+    "RolloutBatch",
+    "RolloutBuffer",
+    "RunningMeanStd",
+    "approx_kl",
+    "clipped_surrogate_loss",
+    "gae",
+    "gaussian_log_prob",
+    "lagrange_step",
+    "normalise",
+    "observed_derivative",
+    "penalised_advantage",
+    "residual_target",
+    "value_loss",
+    "wrap_angle",
+]

@@ -1,1 +1,72 @@
-"""resdob.safety."""
+"""resdob.safety: robust high-order CBF-QP safety filtering (RES-DOB-CBF).
+
+* :class:`CBFFilter` — the filter (implements :class:`resdob.core.SafetyFilter`),
+  single-environment :meth:`~CBFFilter.filter` and vectorised
+  :meth:`~CBFFilter.filter_batch`.
+* :func:`method_preset` / :data:`METHODS` — the paper's five methods as
+  :class:`FilterConfig` presets of that one filter.
+* Barriers (:func:`barrier`, scalar-generic) and HOCBF construction
+  (:func:`detect_relative_degree`, :func:`analytic_rows`, :class:`SymbolicHOCBF`),
+  public so the verifier can reuse them.
+* The QP: :func:`solve_exact` (closed-form/enumeration, 1–2 controls) and
+  :class:`OsqpQP` (warm-started OSQP).
+
+See docs/SAFETY.md for the derivation and the measured speed.
+"""
+
+from resdob.safety.barriers import (
+    BarrierTerms,
+    SpecBatch,
+    barrier,
+    barrier_terms,
+    circle_barrier,
+    half_plane_barrier,
+    pack_specs,
+    spec_kinds,
+)
+from resdob.safety.filter import (
+    METHODS,
+    BatchFilterResult,
+    CBFFilter,
+    ConstraintSet,
+    FilterConfig,
+    method_preset,
+)
+from resdob.safety.hocbf import (
+    OutputTerms,
+    Rows,
+    SymbolicHOCBF,
+    analytic_rows,
+    detect_relative_degree,
+    expand_alphas,
+    output_terms,
+)
+from resdob.safety.qp import ExactSolution, OsqpQP, normalise_rows, solve_exact
+
+__all__ = [
+    "METHODS",
+    "BarrierTerms",
+    "BatchFilterResult",
+    "CBFFilter",
+    "ConstraintSet",
+    "ExactSolution",
+    "FilterConfig",
+    "OsqpQP",
+    "OutputTerms",
+    "Rows",
+    "SpecBatch",
+    "SymbolicHOCBF",
+    "analytic_rows",
+    "barrier",
+    "barrier_terms",
+    "circle_barrier",
+    "detect_relative_degree",
+    "expand_alphas",
+    "half_plane_barrier",
+    "method_preset",
+    "normalise_rows",
+    "output_terms",
+    "pack_specs",
+    "solve_exact",
+    "spec_kinds",
+]

@@ -1,19 +1,37 @@
-"""``resdob eval``: not built yet — see issue 7."""
+"""``resdob eval``: evaluate a training run's policy with its method's safety layer."""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
-from resdob.core import ResdobError
-
-HELP = "(not built yet: issue 7) eval"
+HELP = "Evaluate a trained run: return, cost, violations and filter interventions per episode."
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    """No options yet."""
+    """Add eval's flags."""
+    parser.add_argument("run_dir", type=Path, help="a directory written by 'resdob train'")
+    parser.add_argument("--episodes", type=int, default=5, help="episodes to run (default: 5)")
+    parser.add_argument("--video", type=Path, default=None, help="record the first episode (.gif or .mp4)")
+    parser.add_argument("--checkpoint", type=Path, default=None, help="checkpoint file (default: RUN_DIR/last.pt)")
+    parser.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Refuse clearly until issue 7 lands."""
-    raise ResdobError("'resdob eval' is not built yet (issue 7)")
+    """Evaluate and print a short report."""
+    from resdob.app.evaluation import evaluate
+
+    rep = evaluate(args.run_dir, episodes=args.episodes, seed=args.seed, video=args.video, checkpoint=args.checkpoint)
+    print(
+        f"resdob eval: {rep['env_id']} · {rep['method']} · checkpoint epoch {rep['checkpoint_epoch']} "
+        f"({rep['checkpoint_steps']} steps) · {rep['episodes']} episodes"
+    )
+    print(
+        f"return {rep['return']:.3f} ± {rep['return_std']:.3f}   cost {rep['cost']:.2f}   "
+        f"violations {rep['violations']:.1f} steps/episode   interventions {rep['interventions']:.1f} steps/episode "
+        f"({100 * rep['intervention_rate']:.1f} %)   infeasible {rep['infeasible']:.1f}"
+    )
+    if rep["video"]:
+        print(f"video: {rep['video']}")
+    return rep

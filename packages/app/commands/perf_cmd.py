@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     unknown = sorted(set(names) - set(perf.suite_names()))
     if unknown:
         raise InvalidInputError(f"unknown perf suite(s) {unknown}; known: {perf.suite_names()}")
-    console = Console()
+    console = Console(width=max(Console().width, 180))
     results: list[perf.Measurement] = []
     for name in names:
         mod = perf.load(name)

@@ -1,19 +1,136 @@
-"""``resdob verify``: not built yet — see issue 9."""
+"""``resdob verify``: formal checks and falsification of the safety layer's assumptions.
+
+``resdob verify {dob-bound,cbf-validity,invariance,all} [--robot R] [--out DIR]``
+runs the checks of :mod:`resdob.verification` at the app's own settings
+(:class:`resdob.app.methods.SafetySettings`) and writes ``report.md`` and
+``report.json`` (each check, its assumptions, result, certificate degree,
+solver and time) plus replayable failing cases under ``DIR/cases``.
+"""
 
 from __future__ import annotations
 
 import argparse
+import time
+from pathlib import Path
 from typing import Any
 
-from resdob.core import ResdobError
+HELP = "Verify the DOB error bound (reachability), CBF validity (SOS) and forward invariance (falsification)."
 
-HELP = "(not built yet: issue 9) verify"
+CHECKS = ("dob-bound", "cbf-validity", "invariance", "all")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    """No options yet."""
+    """Add verify's flags."""
+    parser.add_argument("check", choices=CHECKS, help="which check to run ('all' runs the three)")
+    parser.add_argument(
+        "--robot",
+        action="append",
+        choices=("point", "car", "f110"),
+        default=None,
+        help="robot to check (repeatable; default: all three)",
+    )
+    parser.add_argument("--out", type=Path, default=Path("verify_out"), help="report directory (default: verify_out)")
+    parser.add_argument("--examples", type=int, default=None, help="falsification cases per robot and filter mode")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the falsification search")
+    parser.add_argument("--no-sweep", action="store_true", help="skip the T/a sweep of the DOB check")
+    parser.add_argument("--solver", choices=("clarabel", "scs", "csdp"), default="clarabel", help="SOS solver")
+    parser.add_argument(
+        "--replay", type=Path, default=None, help="with 'invariance': re-run one saved case file instead of searching"
+    )
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Refuse clearly until issue 9 lands."""
-    raise ResdobError("'resdob verify' is not built yet (issue 9)")
+    """Run the chosen checks, print a summary, write the report."""
+    from resdob.app.methods import SafetySettings
+    from resdob.core import InvalidInputError
+    from resdob.verification import (
+        Report,
+        SosConfig,
+        VerifySettings,
+        cbf_validity_checks,
+        dob_bound_checks,
+        gamma_at,
+        invariance_checks,
+    )
+
+    if args.replay is not None:
+        return _replay(args.check, args.replay)
+    app = SafetySettings()
+    robots = tuple(dict.fromkeys(args.robot or ("point", "car", "f110")))
+    if args.examples is not None and args.examples < 1:
+        raise InvalidInputError("--examples must be ≥ 1")
+    s = VerifySettings(
+        alphas=tuple(app.alphas) if len(app.alphas) >= 2 else (app.alphas[0], app.alphas[0]),
+        dob_a=app.dob_a,
+        dob_period_steps=app.dob_period_steps,
+        dob_channels=tuple(app.dob_channels),
+        dob_l_t=app.dob_l_t,
+        dob_theta=app.dob_theta,
+        gamma_cap=app.gamma_cap,
+        examples=args.examples or VerifySettings().examples,
+        seed=args.seed,
+        sweep=not args.no_sweep,
+    )
+    report = Report(
+        meta={
+            "robots": ", ".join(robots),
+            "settings": f"α = {s.alphas}, a = {s.dob_a}, T = {s.dob_period_steps} step(s), l_t = {s.dob_l_t}, "
+            f"θ = {s.dob_theta}, rows {s.dob_channels} (resdob.app SafetySettings defaults)",
+            "γ(T) per robot": ", ".join(f"{r} {gamma_at(s, r):.4g}" for r in robots),
+        }
+    )
+    t0 = time.perf_counter()
+    todo = CHECKS[:3] if args.check == "all" else (args.check,)
+    for check in todo:
+        t1 = time.perf_counter()
+        if check == "dob-bound":
+            recs = dob_bound_checks(robots, s)
+        elif check == "cbf-validity":
+            recs = cbf_validity_checks(robots, s, SosConfig(solver=args.solver))
+        else:
+            recs = invariance_checks(robots, s, args.out)
+        for r in recs:
+            report.add(r)
+            mark = "ok " if r.passed else "FAIL"
+            print(f"[{mark}] {r.check:12s} {r.name:45s} {r.result}  ({r.time_s:.1f} s)")
+        print(f"{check}: {time.perf_counter() - t1:.1f} s")
+    total = time.perf_counter() - t0
+    report.meta["total time (s)"] = f"{total:.1f}"
+    pj, pm = report.write(args.out)
+    print(f"report: {pm} and {pj}  ({total:.1f} s, {'all passed' if report.passed else 'FAILURES'})")
+    return {
+        "check": args.check,
+        "robots": list(robots),
+        "passed": report.passed,
+        "checks": [{"check": r.check, "name": r.name, "passed": r.passed, "result": r.result} for r in report.records],
+        "report_md": str(pm),
+        "report_json": str(pj),
+        "time_s": total,
+        "exit_code": 0 if report.passed else 1,
+    }
+
+
+def _replay(check: str, path: Path) -> dict[str, Any]:
+    """Re-run one saved falsification case and print what it does."""
+    from resdob.core import InvalidInputError
+    from resdob.verification import load_case, simulate
+
+    if check != "invariance":
+        raise InvalidInputError("--replay goes with the 'invariance' check")
+    if not path.is_file():
+        raise InvalidInputError(f"--replay: no such case file {path}")
+    case = load_case(path)
+    out = simulate(case, stop_on_exit=False)
+    print(
+        f"replay {path}: {case.robot} · {case.mode} · {out.steps_run} steps · min h {out.min_barrier:.4g} m · "
+        f"{'EXIT at step ' + str(out.exit_step) if out.exited else 'no exit'} · {out.infeasible_steps} infeasible steps"
+    )
+    return {
+        "replay": str(path),
+        "robot": case.robot,
+        "mode": case.mode,
+        "exited": out.exited,
+        "exit_step": out.exit_step,
+        "min_barrier": out.min_barrier,
+        "exit_code": 0,
+    }

@@ -12,9 +12,10 @@ from __future__ import annotations
 import importlib
 import pkgutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from types import ModuleType
+from typing import Literal
 
 import numpy as np
 
@@ -54,9 +55,43 @@ class Measurement:
             return None
         return self.median >= self.target if self.higher_is_better else self.median <= self.target
 
+    @classmethod
+    def from_samples(
+        cls,
+        samples: Sequence[float] | np.ndarray,
+        *,
+        suite: str,
+        name: str,
+        unit: str,
+        target: float | None = None,
+        higher_is_better: bool = False,
+        note: str = "",
+    ) -> Measurement:
+        """Median and p10/p90 of ``samples`` (one value per repeat)."""
+        arr = np.asarray(samples, dtype=float)
+        return cls(
+            suite=suite,
+            name=name,
+            unit=unit,
+            median=float(np.median(arr)),
+            p10=float(np.percentile(arr, 10)),
+            p90=float(np.percentile(arr, 90)),
+            repeats=len(arr),
+            target=target,
+            higher_is_better=higher_is_better,
+            note=note,
+        )
+
     def to_dict(self) -> dict[str, object]:
         """JSON-ready dict, with ``meets_target``."""
         return {**asdict(self), "meets_target": self.meets_target}
+
+
+Clock = Literal["wall", "cpu"]
+"""``"wall"``: ``perf_counter``. ``"cpu"``: this process's CPU time, which other
+jobs on a shared machine barely move (units get a `` CPU`` / ``CPU-s`` suffix)."""
+
+_CLOCKS: dict[str, Callable[[], float]] = {"wall": time.perf_counter, "cpu": time.process_time}
 
 
 def time_per_call(
@@ -69,27 +104,32 @@ def time_per_call(
     unit: str = "us",
     target: float | None = None,
     note: str = "",
+    clock: Clock = "wall",
+    number: int | None = None,
 ) -> Measurement:
-    """Time ``fn`` per call: each repeat runs it enough times to last ``min_time_s``.
+    """Time ``fn`` per call: each repeat runs it ``number`` times (by default, enough
+    times to last ``min_time_s``).
 
     Reports microseconds per call (``unit="us"``) or calls per second
-    (``unit="calls/s"``).
+    (``unit="calls/s"``), on the wall clock or in process CPU time.
     """
-    fn()  # warm-up (caches, JIT-free but lazy imports, solver setup)
-    number = 1
-    while True:
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        if time.perf_counter() - t0 >= min_time_s or number >= 1 << 20:
-            break
-        number *= 2
+    now = _CLOCKS[clock]
+    fn()  # warm-up (caches, lazy imports, solver setup)
+    if number is None:
+        number = 1
+        while True:
+            t0 = now()
+            for _ in range(number):
+                fn()
+            if now() - t0 >= min_time_s or number >= 1 << 20:
+                break
+            number *= 2
     samples = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = now()
         for _ in range(number):
             fn()
-        samples.append((time.perf_counter() - t0) / number)
+        samples.append(max(now() - t0, 1e-12) / number)
     arr = np.asarray(samples)
     if unit == "us":
         arr = arr * 1e6
@@ -99,17 +139,10 @@ def time_per_call(
         higher = True
     else:
         raise ValueError(f"unsupported unit {unit!r}")
-    return Measurement(
-        suite=suite,
-        name=name,
-        unit=unit,
-        median=float(np.median(arr)),
-        p10=float(np.percentile(arr, 10)),
-        p90=float(np.percentile(arr, 90)),
-        repeats=repeats,
-        target=target,
-        higher_is_better=higher,
-        note=note,
+    suffix = "" if clock == "wall" else (" CPU" if unit == "us" else "")
+    unit = unit if clock == "wall" or unit == "us" else unit.replace("/s", "/CPU-s")
+    return Measurement.from_samples(
+        arr, suite=suite, name=name, unit=unit + suffix, target=target, higher_is_better=higher, note=note
     )
 
 
@@ -122,26 +155,20 @@ def rate(
     unit: str = "steps/s",
     target: float | None = None,
     note: str = "",
+    clock: Clock = "wall",
 ) -> Measurement:
     """Throughput of ``fn``, which does some work and returns how many items it did."""
+    now = _CLOCKS[clock]
     fn()
     samples = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = now()
         count = fn()
-        samples.append(count / (time.perf_counter() - t0))
-    arr = np.asarray(samples)
-    return Measurement(
-        suite=suite,
-        name=name,
-        unit=unit,
-        median=float(np.median(arr)),
-        p10=float(np.percentile(arr, 10)),
-        p90=float(np.percentile(arr, 90)),
-        repeats=repeats,
-        target=target,
-        higher_is_better=True,
-        note=note,
+        samples.append(count / max(now() - t0, 1e-9))
+    if clock == "cpu":
+        unit = unit.replace("/s", "/CPU-s")
+    return Measurement.from_samples(
+        samples, suite=suite, name=name, unit=unit, target=target, higher_is_better=True, note=note
     )
 
 

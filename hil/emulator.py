@@ -1,0 +1,367 @@
+"""An emulated F1/10 car on the far end of the bus: plant + VESC + bridge firmware.
+
+It behaves like the car's firmware as far as the bus shows: it obeys SET_RPM,
+SET_CURRENT_BRAKE and SERVO_CMD, latches an e-stop, cuts the motor when no
+motor command came for the VESC's 1000 ms timeout, and sends STATUS,
+STATUS_5, CAR_HEARTBEAT, IMU, POSE and TWIST at the telemetry rate (50 Hz).
+The world behind it is any :class:`resdob.core.Plant` in the nominal F1/10
+control layout ``[c_v, tan δ]`` (the dynamics package's F110Plant with model
+error and wind for real runs).
+
+Two ways to run it: stepped (:meth:`CarEmulator.poll` and
+:meth:`CarEmulator.advance_to` on a shared :class:`~resdob.core.ManualClock`,
+deterministic, for tests and CI logs), or as a thread in real time
+(:meth:`CarEmulator.start`). A :class:`FaultPlan` makes it misbehave on purpose.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from resdob.core import Clock, FloatArray, InvalidInputError, Plant, TimeNs, option, seconds_to_ns
+from resdob.firmware_bridge import (
+    ERPM_PER_MPS,
+    HOST_TX,
+    CanFrame,
+    Codec,
+    FrameRejected,
+    encode_car_heartbeat,
+    encode_estop,
+    servo_to_steering,
+)
+from resdob.hil.transport import Transport
+
+MS = 1_000_000
+
+
+def _windows(name: str, flat: tuple[float, ...]) -> tuple[tuple[int, int], ...]:
+    if len(flat) % 2:
+        raise InvalidInputError(f"FaultPlan.{name}: need start/end pairs in seconds, got {flat}")
+    pairs = tuple((seconds_to_ns(flat[i]), seconds_to_ns(flat[i + 1])) for i in range(0, len(flat), 2))
+    if any(not (0 <= a < b) for a, b in pairs):
+        raise InvalidInputError(f"FaultPlan.{name}: each window needs 0 ≤ start < end, got {flat}")
+    return pairs
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """Firmware rates and the emulated car's start."""
+
+    telemetry_hz: float = option(50.0, help="Telemetry rate of STATUS/IMU/POSE/TWIST (Hz).")
+    physics_dt_ms: float = option(2.0, help="Plant integration step (ms).")
+    command_timeout_ms: float = option(1000.0, help="VESC timeout: motor off this long after the last command (ms).")
+    controller_id: int = option(0, help="VESC controller id of the drive motor.")
+    battery_v: float = option(16.8, help="Reported input voltage (V).")
+    x0: tuple[float, ...] = option(
+        (-1.5, 0.0, -math.pi / 2, 0.0, 0.0, 0.0),
+        help="Start state [x, y, theta, v_x, v_y, omega]: the west goal, facing south (counter-clockwise commute).",
+    )
+
+    def __post_init__(self) -> None:
+        if not (1.0 <= self.telemetry_hz <= 1000.0):
+            raise InvalidInputError(f"EmulatorConfig: telemetry_hz must be in [1, 1000], got {self.telemetry_hz}")
+        if not (0.1 <= self.physics_dt_ms <= 20.0):
+            raise InvalidInputError(f"EmulatorConfig: physics_dt_ms must be in [0.1, 20], got {self.physics_dt_ms}")
+        if not self.command_timeout_ms > 0:
+            raise InvalidInputError("EmulatorConfig: command_timeout_ms must be > 0")
+        if len(self.x0) != 6 or not all(math.isfinite(v) for v in self.x0):
+            raise InvalidInputError(f"EmulatorConfig: x0 must be 6 finite numbers, got {self.x0}")
+
+
+@dataclass(frozen=True)
+class FaultPlan:
+    """Faults to inject, each as windows of emulator time (flat start/end pairs, seconds)."""
+
+    dropout_s: tuple[float, ...] = option((), help="Windows with no telemetry at all (pairs, s).")
+    delay_s: tuple[float, ...] = option((), help="Windows whose telemetry is sent late (pairs, s).")
+    delay_ms: float = option(0.0, help="How late telemetry is sent inside delay windows (ms).")
+    wrong_dlc_s: tuple[float, ...] = option((), help="Windows where POSE goes out one byte short (pairs, s).")
+    unknown_id_s: tuple[float, ...] = option((), help="Windows with an extra frame on an unknown id each tick.")
+    nan_yaw_s: tuple[float, ...] = option((), help="Windows where the IMU reports a NaN yaw rate (pairs, s).")
+    flood_at_s: float = option(-1.0, help="Time of a burst of junk frames (s; < 0 for none).")
+    flood_frames: int = option(5000, help="Frames in the burst.")
+    estop_at_s: float = option(-1.0, help="Time the car's own e-stop button is pressed (s; < 0 for none).")
+
+    def __post_init__(self) -> None:
+        for name in ("dropout_s", "delay_s", "wrong_dlc_s", "unknown_id_s", "nan_yaw_s"):
+            _windows(name, getattr(self, name))
+        if self.delay_ms < 0 or self.flood_frames < 0:
+            raise InvalidInputError("FaultPlan: delay_ms and flood_frames must be ≥ 0")
+
+    def active(self, name: str, t_ns: TimeNs) -> bool:
+        """Whether window list ``name`` covers ``t_ns``."""
+        return any(a <= t_ns < b for a, b in _windows(name, getattr(self, name)))
+
+
+@dataclass
+class EmulatorStats:
+    """What the emulated firmware saw and did."""
+
+    commands: int = 0
+    rejected: int = 0
+    telemetry_sent: int = 0
+    timeouts: int = 0
+    estops: int = 0
+    brake_frames: int = 0
+    rpm_frames: int = 0
+    faults_injected: dict[str, int] = field(default_factory=dict)
+
+
+class CarEmulator:
+    """The emulated car. Send and receive through ``transport``; the world is ``plant``.
+
+    Args:
+        transport: Its end of the bus (its own python-can bus on the shared channel).
+        plant: The world, ``u = [c_v, tan δ]``.
+        clock: Time source (a shared ManualClock when stepped).
+        config: Rates and start state.
+        faults: Faults to inject.
+    """
+
+    name = "emulator"
+
+    def __init__(
+        self,
+        transport: Transport,
+        plant: Plant,
+        clock: Clock,
+        config: EmulatorConfig | None = None,
+        faults: FaultPlan | None = None,
+    ) -> None:
+        self.transport = transport
+        self.plant = plant
+        self.clock = clock
+        self.config = config or EmulatorConfig()
+        self.faults = faults or FaultPlan()
+        self.codec = Codec(controller_id=self.config.controller_id, accept=HOST_TX)
+        self.stats = EmulatorStats()
+        self._t0 = clock.now_ns()
+        self._t = self._t0
+        self.plant.reset(np.asarray(self.config.x0, dtype=np.float64), self._t0)
+        self._period = seconds_to_ns(1.0 / self.config.telemetry_hz)
+        self._dt = max(1, round(self.config.physics_dt_ms * MS))
+        self._next_tel = self._t0
+        self._counter = 0
+        self._speed_cmd = 0.0
+        self._steer = 0.0
+        self._braking = False
+        self._last_motor_cmd: TimeNs | None = None
+        self._estop = False
+        self._estop_pressed = False
+        self._flooded = False
+        self._tach = 0.0
+        self._prev_vx = float(self.config.x0[3])
+        self._delayed: deque[tuple[TimeNs, CanFrame]] = deque()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+        self.lock = threading.Lock()
+
+    # --- firmware behaviour -------------------------------------------------------------
+    @property
+    def mode(self) -> str:
+        """``idle``, ``driving``, ``timeout`` (motor cut by the VESC timeout) or ``estop``."""
+        if self._estop:
+            return "estop"
+        if self._last_motor_cmd is None:
+            return "idle"
+        if self._t - self._last_motor_cmd > self.config.command_timeout_ms * MS:
+            return "timeout"
+        return "driving"
+
+    @property
+    def state(self) -> FloatArray:
+        """The plant's true state (the harness only sees telemetry)."""
+        with self.lock:
+            return np.asarray(self.plant.state, dtype=np.float64).copy()
+
+    @property
+    def estopped(self) -> bool:
+        """Whether the e-stop is latched."""
+        return self._estop
+
+    def _rel(self, t_ns: TimeNs) -> TimeNs:
+        return t_ns - self._t0
+
+    def poll(self) -> int:
+        """Read and obey every command waiting on the bus; returns how many were accepted."""
+        accepted = 0
+        while True:
+            frame = self.transport.recv(0.0)
+            if frame is None:
+                return accepted
+            try:
+                dec = self.codec.decode(frame)
+            except FrameRejected:
+                self.stats.rejected += 1
+                continue
+            accepted += 1
+            self.stats.commands += 1
+            if dec.name == "VESC_SET_RPM":
+                self.stats.rpm_frames += 1
+                self._speed_cmd = dec["erpm"] / ERPM_PER_MPS
+                self._braking = False
+                self._last_motor_cmd = frame.t_ns
+            elif dec.name == "VESC_SET_CURRENT_BRAKE":
+                self.stats.brake_frames += 1
+                self._speed_cmd = 0.0
+                self._braking = True
+                self._last_motor_cmd = frame.t_ns
+            elif dec.name == "SERVO_CMD":
+                self._steer = servo_to_steering(dec["position"])
+            elif dec.name == "ESTOP":
+                if dec["engaged"] >= 1:
+                    if not self._estop:
+                        self.stats.estops += 1
+                    self._estop = True
+                elif not self._estop_pressed:
+                    self._estop = False
+
+    def _control(self) -> FloatArray:
+        if self.mode == "driving" and not self._braking:
+            return np.array([self._speed_cmd, math.tan(self._steer)])
+        return np.array([0.0, math.tan(self._steer)])
+
+    def advance_to(self, t_ns: TimeNs) -> None:
+        """Integrate the plant up to ``t_ns`` and send the telemetry due on the way."""
+        while self._t < t_ns:
+            if self._next_tel <= self._t:
+                self._send_telemetry(self._t)
+                self._next_tel += self._period
+            dt = min(self._dt, t_ns - self._t, max(1, self._next_tel - self._t))
+            before = self.mode
+            with self.lock:
+                self.plant.step(self._control(), dt)
+            self._t += dt
+            if before == "driving" and self.mode == "timeout":
+                self.stats.timeouts += 1
+            self._release_delayed(self._t)
+        if self._next_tel <= self._t:
+            self._send_telemetry(self._t)
+            self._next_tel += self._period
+        self._release_delayed(self._t)
+
+    def _release_delayed(self, t_ns: TimeNs) -> None:
+        while self._delayed and self._delayed[0][0] <= t_ns:
+            _, frame = self._delayed.popleft()
+            self.transport.send(frame.with_time(t_ns))
+
+    def _inject(self, what: str) -> None:
+        self.stats.faults_injected[what] = self.stats.faults_injected.get(what, 0) + 1
+
+    def _send_telemetry(self, t_ns: TimeNs) -> None:
+        rel = self._rel(t_ns)
+        f = self.faults
+        if f.estop_at_s >= 0 and rel >= seconds_to_ns(f.estop_at_s) and not self._estop_pressed:
+            self._estop_pressed = True
+            self._estop = True
+            self.stats.estops += 1
+            self._inject("estop")
+            self.transport.send(
+                encode_estop(
+                    self.codec, engaged=True, source="car", reason="operator", counter=self._counter, t_ns=t_ns
+                )
+            )
+        if f.flood_at_s >= 0 and rel >= seconds_to_ns(f.flood_at_s) and not self._flooded:
+            self._flooded = True
+            self._inject("flood")
+            for k in range(f.flood_frames):
+                self.transport.send(CanFrame(0x7F0, bytes([k & 0xFF]), False, t_ns))
+        if f.active("dropout_s", rel):
+            self._inject("dropout")
+            return
+        frames = self._telemetry_frames(t_ns, nan_yaw=f.active("nan_yaw_s", rel))
+        if f.active("wrong_dlc_s", rel):
+            self._inject("wrong_dlc")
+            frames = [
+                CanFrame(fr.arbitration_id, fr.data[:-1], False, t_ns) if i == 4 else fr for i, fr in enumerate(frames)
+            ]
+        if f.active("unknown_id_s", rel):
+            self._inject("unknown_id")
+            frames.append(CanFrame(0x5A5, bytes(8), False, t_ns))
+        self._counter = (self._counter + 1) & 0xFF
+        if f.active("delay_s", rel) and f.delay_ms > 0:
+            self._inject("delay")
+            due = t_ns + round(f.delay_ms * MS)
+            self._delayed.extend((due, fr) for fr in frames)
+            return
+        for fr in frames:
+            self.transport.send(fr)
+        self.stats.telemetry_sent += 1
+
+    def _telemetry_frames(self, t_ns: TimeNs, *, nan_yaw: bool) -> list[CanFrame]:
+        x = np.asarray(self.plant.state, dtype=np.float64)
+        px, py, th, vx, vy, om = (float(v) for v in x)
+        th = math.atan2(math.sin(th), math.cos(th))
+        c = self.codec
+        period_s = self._period / 1e9
+        erpm = round(ERPM_PER_MPS * vx)
+        self._tach += erpm * period_s / 60.0 * 3.0  # 3 tachometer counts per electrical revolution (VESC)
+        accel = (vx - self._prev_vx) / period_s
+        self._prev_vx = vx
+        duty = max(-1.0, min(1.0, vx / 20.0))
+        current = max(-3276.8, min(3276.7, 2.0 * (self._speed_cmd - vx) if self.mode == "driving" else 0.0))
+        ctr = self._counter
+        if nan_yaw:
+            self._inject("nan_yaw")
+        return [
+            c.encode("VESC_STATUS", {"erpm": erpm, "current": current, "duty": duty}, t_ns),
+            c.encode(
+                "VESC_STATUS_5", {"tachometer": round(self._tach), "v_in": self.config.battery_v, "reserved": 0}, t_ns
+            ),
+            encode_car_heartbeat(c, ctr, self.mode, t_ns),
+            c.encode(
+                "IMU",
+                {"yaw_rate": math.nan if nan_yaw else _clip(om, 50.0), "accel_x": _clip(accel, 327.0), "counter": ctr},
+                t_ns,
+                allow_invalid=nan_yaw,
+            ),
+            c.encode("POSE", {"x": _clip(px, 32.0), "y": _clip(py, 32.0), "theta": th, "counter": ctr}, t_ns),
+            c.encode(
+                "TWIST",
+                {"v_x": _clip(vx, 32.0), "v_y": _clip(vy, 32.0), "omega": _clip(om, 32.0), "counter": ctr},
+                t_ns,
+            ),
+        ]
+
+    # --- real-time thread ---------------------------------------------------------------
+    def start(self) -> None:
+        """Run in a daemon thread, in real time on ``clock`` (a monotonic clock)."""
+        if self._thread is not None:
+            raise InvalidInputError("CarEmulator: already started")
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._loop, name="car-emulator", daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        try:
+            while not self._stop.is_set():
+                self.poll()
+                now = self.clock.now_ns()
+                self.advance_to(now)
+                wake = min(self._next_tel, now + self._dt)
+                delay = (wake - self.clock.now_ns()) / 1e9
+                if delay > 0:
+                    time.sleep(min(delay, 0.002))
+        except BaseException as err:  # surfaced by stop()
+            self.error = err
+
+    def stop(self) -> None:
+        """Stop the thread and re-raise anything it died of."""
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        if self.error is not None:
+            err, self.error = self.error, None
+            raise err
+
+
+def _clip(v: float, lim: float) -> float:
+    return max(-lim, min(lim, v)) if math.isfinite(v) else 0.0

@@ -1,0 +1,359 @@
+"""MCAP run logs: recording (zstd chunks, JSON-schema topics) and tolerant reading.
+
+Every run writes raw CAN frames (``/can/rx``, ``/can/tx``) and decoded topics
+(state, actions, DOB estimate, barriers, timing, events) as JSON messages with
+JSON Schemas, so a log opens in Foxglove as is. Log times are the harness
+clock's integer nanoseconds.
+
+Crash safety: the writer closes its chunk at least every ``flush_interval_ns``
+of log time and flushes the file, so a crash or ``kill -9`` loses at most that
+much; Ctrl-C (``KeyboardInterrupt``) goes through ``close`` and loses nothing.
+:func:`read_log` reads such a file up to its last complete chunk and says
+exactly how far it got.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, Final
+
+from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from resdob.core import ResdobError, TimeNs
+from resdob.firmware_bridge import CanFrame
+
+PROFILE: Final = "resdob-hil"
+METADATA_NAME: Final = "resdob"
+
+_NUM = {"type": ["number", "string"], "description": "non-finite values are the strings inf, -inf, nan"}
+_VEC = {"type": "array", "items": _NUM}
+
+
+def _obj(props: Mapping[str, Any], title: str) -> dict[str, Any]:
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "type": "object",
+        "properties": {"t_ns": {"type": "integer"}, "step": {"type": "integer"}, **props},
+    }
+
+
+SCHEMAS: Final[dict[str, tuple[str, dict[str, Any]]]] = {
+    "/can/rx": (
+        "resdob.CanFrame",
+        _obj(
+            {
+                "id": {"type": "integer"},
+                "extended": {"type": "boolean"},
+                "dlc": {"type": "integer"},
+                "data": {"type": "string", "description": "payload as hex"},
+            },
+            "CAN frame",
+        ),
+    ),
+    "/hil/state": ("resdob.State", _obj({"x": _VEC, "names": {"type": "array", "items": {"type": "string"}}}, "State")),
+    "/hil/policy_action": ("resdob.Action", _obj({"u": _VEC}, "Policy action u_RL")),
+    "/hil/filtered_action": (
+        "resdob.FilteredAction",
+        _obj(
+            {
+                "u": _VEC,
+                "applied": _VEC,
+                "feasible": {"type": "boolean"},
+                "slack": _NUM,
+                "solver": {"type": "string"},
+                "fallback": {"type": ["string", "null"]},
+                "intervention": _NUM,
+                "intervened": {"type": "boolean"},
+            },
+            "Filtered action",
+        ),
+    ),
+    "/hil/dob": (
+        "resdob.Disturbance",
+        _obj({"d_hat": _VEC, "bound": _NUM, "fault": {"type": ["string", "null"]}}, "DOB estimate"),
+    ),
+    "/hil/barriers": ("resdob.Barriers", _obj({"h": _VEC, "min": _NUM}, "Barrier values h_i(x)")),
+    "/hil/timing": (
+        "resdob.Timing",
+        _obj(
+            {
+                "period_ns": {"type": "integer"},
+                "compute_ns": {"type": "integer"},
+                "latency_ns": {"type": ["integer", "null"]},
+                "telemetry_age_ns": {"type": ["integer", "null"]},
+                "deadline_missed": {"type": "boolean"},
+            },
+            "Loop timing",
+        ),
+    ),
+    "/hil/events": (
+        "resdob.Event",
+        _obj({"kind": {"type": "string"}, "detail": {"type": "string"}}, "Watchdog and protocol events"),
+    ),
+    "/hil/task": (
+        "resdob.Task",
+        _obj(
+            {
+                "goal": _VEC,
+                "trip": {"type": "integer"},
+                "reward": _NUM,
+                "cost": _NUM,
+                "goal_reached": {"type": "boolean"},
+            },
+            "Commute task",
+        ),
+    ),
+}
+SCHEMAS["/can/tx"] = SCHEMAS["/can/rx"]
+
+
+def _clean(obj: Any) -> Any:
+    """JSON-safe copy: numpy → lists, non-finite floats → strings."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else ("nan" if math.isnan(obj) else ("inf" if obj > 0 else "-inf"))
+    if isinstance(obj, bool | int | str) or obj is None:
+        return obj
+    if isinstance(obj, Mapping):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if hasattr(obj, "tolist"):
+        return _clean(obj.tolist())
+    return str(obj)
+
+
+def as_float(value: Any) -> float:
+    """Inverse of the non-finite encoding: ``"inf"`` → ``inf`` etc."""
+    if isinstance(value, str):
+        return float(value)
+    if value is None:
+        return math.nan
+    return float(value)
+
+
+class McapRecorder:
+    """Writes a run log; use as a context manager or call :meth:`close`.
+
+    Args:
+        path: Output ``.mcap`` file (overwritten).
+        metadata: Run configuration (method, rates, arena, component configs),
+            stored as the ``resdob`` metadata record, each value JSON-encoded.
+        chunk_size: Uncompressed chunk size that closes a chunk (bytes).
+        flush_interval_ns: Log time after which a chunk is closed and the file
+            flushed even if the chunk is small: the most a crash can lose.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        metadata: Mapping[str, Any] | None = None,
+        *,
+        chunk_size: int = 512 * 1024,
+        flush_interval_ns: TimeNs = 1_000_000_000,
+    ) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library="resdob")
+        self._channels: dict[str, int] = {}
+        for topic, (name, schema) in SCHEMAS.items():
+            sid = self._writer.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        meta = {k: json.dumps(_clean(v)) for k, v in (metadata or {}).items()}
+        self._writer.add_metadata(METADATA_NAME, meta)
+        self._writer.flush()
+        self._flush_interval = int(flush_interval_ns)
+        self._last_flush: TimeNs | None = None
+        self._lock = threading.Lock()
+        self._closed = False
+        self.count = 0
+
+    def write(self, topic: str, t_ns: TimeNs, obj: Mapping[str, Any]) -> None:
+        """Log ``obj`` (a JSON-able mapping) on ``topic`` at log time ``t_ns``."""
+        if topic not in self._channels:
+            raise ResdobError(f"McapRecorder: unknown topic {topic!r}")
+        payload = json.dumps(_clean({"t_ns": int(t_ns), **obj}), separators=(",", ":")).encode()
+        with self._lock:
+            if self._closed:
+                return
+            t = max(0, int(t_ns))
+            self._writer.add_message(
+                self._channels[topic], log_time=t, data=payload, publish_time=t, sequence=self.count
+            )
+            self.count += 1
+            if self._last_flush is None:
+                self._last_flush = t
+            elif t - self._last_flush >= self._flush_interval:
+                self._writer.flush()
+                self._last_flush = t
+
+    def frame(self, direction: str, frame: CanFrame) -> None:
+        """Transport tap: log a raw frame on ``/can/rx`` or ``/can/tx``."""
+        self.write(f"/can/{direction}", frame.t_ns, frame.to_json())
+
+    def close(self) -> None:
+        """Finish the file (summary, footer); idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._writer.finish()
+            self._file.close()
+
+    def __enter__(self) -> McapRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class LogMessage:
+    """One log message; its JSON payload is decoded on first access (replay skips what it does not need)."""
+
+    __slots__ = ("_data", "_raw", "log_time_ns", "topic")
+
+    def __init__(self, topic: str, log_time_ns: TimeNs, raw: bytes) -> None:
+        self.topic = topic
+        self.log_time_ns = log_time_ns
+        self._raw = raw
+        self._data: dict[str, Any] | None = None
+
+    @property
+    def data(self) -> dict[str, Any]:
+        """The decoded payload.
+
+        Raises:
+            ResdobError: The payload is not valid JSON (a corrupt log the CRCs did not catch).
+        """
+        if self._data is None:
+            try:
+                self._data = json.loads(self._raw)
+            except ValueError as err:
+                raise ResdobError(f"corrupt message on {self.topic} at log time {self.log_time_ns} ns: {err}") from err
+        return self._data
+
+    def __repr__(self) -> str:
+        return f"LogMessage({self.topic!r}, {self.log_time_ns})"
+
+
+class LogReadError(ResdobError):
+    """A log could not be read to its end.
+
+    Attributes:
+        path: The file.
+        offset: End of the last complete record (chunk) read, in bytes.
+        size: File size in bytes.
+        messages_read: Messages decoded before the failure.
+        last_log_time_ns: Log time of the last good message (``None`` if none).
+    """
+
+    def __init__(
+        self, path: Path, offset: int, size: int, messages_read: int, last_log_time_ns: TimeNs | None, cause: str
+    ) -> None:
+        last = "no messages" if last_log_time_ns is None else f"last log time {last_log_time_ns / 1e9:.3f} s"
+        super().__init__(
+            f"{path}: log truncated or corrupt: readable up to byte {offset} of {size}, "
+            f"{messages_read} messages ({last}); then: {cause}"
+        )
+        self.path = path
+        self.offset = offset
+        self.size = size
+        self.messages_read = messages_read
+        self.last_log_time_ns = last_log_time_ns
+        self.cause = cause
+
+
+@dataclass
+class LogData:
+    """Everything read from one log.
+
+    Attributes:
+        path: The file.
+        metadata: Metadata records by name (string → string maps).
+        topics: Messages per topic, in log order.
+        complete: True when the footer was reached.
+        error: The :class:`LogReadError` that stopped reading, if any (only
+            with ``strict=False``).
+    """
+
+    path: Path
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    topics: dict[str, list[LogMessage]] = field(default_factory=dict)
+    complete: bool = False
+    error: LogReadError | None = None
+
+    def messages(self, topic: str) -> list[LogMessage]:
+        """Messages on ``topic`` (empty when the topic never appeared)."""
+        return self.topics.get(topic, [])
+
+    def meta(self, key: str, default: Any = None) -> Any:
+        """A ``resdob`` metadata value, JSON-decoded."""
+        raw = self.metadata.get(METADATA_NAME, {}).get(key)
+        return default if raw is None else json.loads(raw)
+
+    @property
+    def message_count(self) -> int:
+        """Messages read in total."""
+        return sum(len(v) for v in self.topics.values())
+
+    def iter_all(self) -> Iterator[LogMessage]:
+        """Every message in log-time order."""
+        allm = [m for msgs in self.topics.values() for m in msgs]
+        return iter(sorted(allm, key=lambda m: m.log_time_ns))
+
+
+def read_log(path: str | Path, *, strict: bool = True) -> LogData:
+    """Read a run log, validating chunk CRCs.
+
+    Args:
+        path: The ``.mcap`` file.
+        strict: Raise :class:`LogReadError` on a truncated/corrupt file; with
+            ``False``, return what was read with ``error`` set.
+
+    Raises:
+        LogReadError: The file ends early, fails a CRC, or holds bad JSON.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ResdobError(f"{p}: no such log file")
+    size = p.stat().st_size
+    out = LogData(path=p)
+    channels: dict[int, str] = {}
+    last_t: TimeNs | None = None
+    count = 0
+    good = 0
+    with open(p, "rb") as fh:
+        try:
+            for rec in StreamReader(fh, validate_crcs=True, record_size_limit=256 * 2**20).records:
+                good = fh.tell()
+                if isinstance(rec, Channel):
+                    channels[rec.id] = rec.topic
+                elif isinstance(rec, Message):
+                    topic = channels.get(rec.channel_id)
+                    if topic is None:
+                        raise ResdobError(f"message on undeclared channel {rec.channel_id}")
+                    out.topics.setdefault(topic, []).append(LogMessage(topic, int(rec.log_time), rec.data))
+                    last_t = int(rec.log_time)
+                    count += 1
+                elif isinstance(rec, Metadata):
+                    out.metadata[rec.name] = dict(rec.metadata)
+                elif isinstance(rec, Schema | Footer):
+                    out.complete = out.complete or isinstance(rec, Footer)
+        except Exception as err:  # mcap raises EndOfFile, CRC, magic, struct and zstd errors
+            cause = type(err).__name__ + (f": {err}" if str(err) else "")
+            if isinstance(err, EOFError) or type(err).__name__ == "EndOfFile":
+                cause = "file ends before the MCAP footer (writer did not finish: crash or kill?)"
+            error = LogReadError(p, good, size, count, last_t, cause)
+            if strict:
+                raise error from err
+            out.error = error
+    return out

@@ -1,0 +1,146 @@
+"""One HIL run end to end: bus, (emulated) car, method, harness, recording, clean stop.
+
+Used by ``resdob hil run``, by the CI-log generator and by the tests. With
+``emulate`` the car is a :class:`~resdob.hil.emulator.CarEmulator` on the same
+virtual channel — stepped on a shared ManualClock (``lockstep``: deterministic,
+faster than real time) or as a real-time thread. Without it the harness talks
+to whatever is on the bus (the car on ``socketcan``; that needs ``arm``).
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from resdob.core import InvalidInputError, ManualClock, MonotonicClock, config_to_dict, seconds_to_ns
+from resdob.hil.emulator import CarEmulator, EmulatorConfig, FaultPlan
+from resdob.hil.harness import Harness, HarnessConfig, NotArmedError, StepOutcome, run_lockstep, run_realtime
+from resdob.hil.log import McapRecorder
+from resdob.hil.methods import MethodConfig, WorldConfig, build_method, build_plant
+from resdob.hil.task import CommuteTask
+from resdob.hil.transport import CanBusTransport
+from resdob.sim import arena
+
+LOG_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class SessionSpec:
+    """Everything that defines a run (all of it goes into the log's metadata)."""
+
+    method: MethodConfig = field(default_factory=MethodConfig)
+    harness: HarnessConfig = field(default_factory=HarnessConfig)
+    emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
+    world: WorldConfig = field(default_factory=WorldConfig)
+    faults: FaultPlan = field(default_factory=FaultPlan)
+    interface: str = "virtual"
+    channel: str = ""
+    emulate: bool = True
+    lockstep: bool = True
+    duration_s: float = 30.0
+
+    def metadata(self) -> dict[str, Any]:
+        """The run's configuration as log metadata."""
+        return {
+            "format": LOG_FORMAT,
+            "method_config": config_to_dict(self.method),
+            "harness_config": config_to_dict(self.harness),
+            "emulator_config": config_to_dict(self.emulator),
+            "world_config": config_to_dict(self.world),
+            "faults": config_to_dict(self.faults),
+            "interface": self.interface,
+            "emulated": self.emulate,
+            "lockstep": self.lockstep,
+            "duration_s": self.duration_s,
+            "robot_radius": self.method.robot_radius,
+            "specs": [repr(s) for s in arena.SPECS],
+        }
+
+
+def run_session(spec: SessionSpec, record: str | Path | None = None, *, quiet: bool = True) -> dict[str, Any]:
+    """Run one session; returns a JSON-ready summary (task table, harness counters)."""
+    if spec.emulate and spec.interface != "virtual":
+        raise InvalidInputError("--emulate needs --interface virtual (the emulator lives on a virtual bus)")
+    if spec.emulate and spec.emulator.controller_id != spec.harness.controller_id:
+        raise InvalidInputError(
+            f"--emu-controller-id {spec.emulator.controller_id} != --controller-id {spec.harness.controller_id}: "
+            "the emulated VESC would ignore every command"
+        )
+    if spec.interface != "virtual" and not spec.harness.arm:
+        # refuse before the bus is even opened: nothing may reach a real car unarmed
+        raise NotArmedError(
+            f"refusing to start on {spec.interface}:{spec.channel or '?'}: not a virtual bus and the car would move; "
+            "pass --arm once the car is on its stand or in a cleared arena"
+        )
+    channel = spec.channel or f"resdob-{uuid.uuid4().hex[:12]}"
+    clock: ManualClock | MonotonicClock = ManualClock(0) if (spec.emulate and spec.lockstep) else MonotonicClock()
+    task = CommuteTask()
+    method = build_method(spec.method, task)
+    recorder = McapRecorder(record, spec.metadata()) if record is not None else None
+    host = CanBusTransport(spec.interface, channel, clock=clock)
+    car_bus = CanBusTransport("virtual", channel, clock=clock) if spec.emulate else None
+    emulator = None
+    if car_bus is not None:
+        emulator = CarEmulator(car_bus, build_plant(spec.world), clock, spec.emulator, spec.faults)
+    harness: Harness | None = None
+    wall0 = time.perf_counter()
+    outcomes = {"driving": 0, "estop": 0, "waiting": 0}
+
+    def on_step(out: StepOutcome) -> None:
+        outcomes[out.mode] = outcomes.get(out.mode, 0) + 1
+        if not quiet and out.events:
+            for e in out.events:
+                if e.startswith("estop") or e == "flood":
+                    print(f"  t={out.t_ns / 1e9:7.3f} s  {e}")
+
+    report = None
+    try:
+        harness = Harness(host, method, clock, spec.harness, recorder=recorder, task=task)
+        duration_ns = seconds_to_ns(spec.duration_s)
+        if emulator is not None and isinstance(clock, ManualClock):
+            report = run_lockstep(harness, emulator, clock, duration_ns, on_step=on_step)
+        else:
+            if emulator is not None:
+                emulator.start()
+            report = run_realtime(harness, duration_ns, on_step=on_step)
+    finally:
+        if harness is not None:
+            harness.shutdown()
+        if emulator is not None and not isinstance(clock, ManualClock):
+            emulator.stop()
+        if recorder is not None:
+            recorder.close()
+        host.close()
+        if car_bus is not None:
+            car_bus.close()
+    wall = time.perf_counter() - wall0
+    stats = harness.stats.to_dict() if harness is not None else {}
+    summary: dict[str, Any] = {
+        "method": spec.method.method,
+        "duration_s": spec.duration_s,
+        "wall_s": wall,
+        "steps": report.steps if report else 0,
+        "modes": outcomes,
+        **task.summary(),
+        "harness": stats,
+        "record": str(record) if record is not None else None,
+    }
+    if emulator is not None:
+        es = emulator.stats
+        summary["emulator"] = {
+            "commands": es.commands,
+            "rejected": es.rejected,
+            "telemetry_sent": es.telemetry_sent,
+            "timeouts": es.timeouts,
+            "estops": es.estops,
+            "faults_injected": dict(es.faults_injected),
+        }
+    if report is not None and report.period_jitter_ns:
+        import numpy as np
+
+        j = np.asarray(report.period_jitter_ns, dtype=float) / 1e3
+        summary["period_jitter_us"] = {"p50": float(np.percentile(j, 50)), "p99": float(np.percentile(j, 99))}
+    return summary

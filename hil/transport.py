@@ -1,0 +1,306 @@
+"""Transports: where CAN frames come from and go to, behind one small interface.
+
+A :class:`Transport` sends and receives :class:`~resdob.firmware_bridge.CanFrame`
+objects. The base class does everything transports share — stamping received
+frames with the injected clock, counting, and handing every frame to *taps*
+(the MCAP recorder is one) — so a plugin only implements ``_send``, ``_recv``
+and ``_close``. Plugins register by name with :func:`register_transport`, or
+from another distribution through the ``resdob.hil.transports`` entry-point
+group; :func:`open_transport` builds one by name.
+
+Built in: ``can`` (python-can, any interface it supports: ``virtual`` in tests
+and CI, ``socketcan`` on the car) and ``mcap`` (replays the received frames of
+a recorded log).
+"""
+
+from __future__ import annotations
+
+import abc
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+from resdob.core import Clock, InvalidInputError, MonotonicClock, ResdobError
+from resdob.firmware_bridge import CanFrame
+
+Direction = Literal["rx", "tx"]
+Tap = Callable[[Direction, CanFrame], None]
+
+
+class TransportError(ResdobError):
+    """The bus failed (driver error, closed bus)."""
+
+
+@dataclass
+class TransportStats:
+    """Counters every transport keeps.
+
+    Attributes:
+        tx: Frames sent.
+        rx: Frames received.
+        tx_errors: Sends the driver refused.
+    """
+
+    tx: int = 0
+    rx: int = 0
+    tx_errors: int = 0
+
+
+class Transport(abc.ABC):
+    """A CAN frame source/sink.
+
+    Args:
+        clock: Stamps received frames (``t_ns``) and sent frames without a time.
+
+    Attributes:
+        name: Human-readable name, e.g. ``"can:virtual:ch0"``.
+        is_virtual: True when no real vehicle can be moved through it; the
+            harness refuses a non-virtual transport unless armed.
+    """
+
+    kind: ClassVar[str] = ""
+    stamps_rx: ClassVar[bool] = True
+    """Whether received frames get the clock's time (a replayer keeps the logged one)."""
+    is_virtual: bool = True
+
+    def __init__(self, clock: Clock | None = None) -> None:
+        self.clock: Clock = clock if clock is not None else MonotonicClock()
+        self.stats = TransportStats()
+        self.taps: list[Tap] = []
+        self._closed = False
+        self._lock = threading.Lock()
+
+    @property
+    @abc.abstractmethod
+    def name(self) -> str:
+        """Name shown in logs and errors."""
+
+    @abc.abstractmethod
+    def _send(self, frame: CanFrame) -> None:
+        """Put one frame on the bus (raise :class:`TransportError` on failure)."""
+
+    @abc.abstractmethod
+    def _recv(self, timeout_s: float) -> CanFrame | None:
+        """Take one frame off the bus, waiting at most ``timeout_s``."""
+
+    def _close(self) -> None:  # noqa: B027 - optional hook
+        """Release the driver."""
+
+    def send(self, frame: CanFrame) -> CanFrame:
+        """Send ``frame``; returns it stamped with the clock's send time (taps and logs see that one)."""
+        if self._closed:
+            raise TransportError(f"{self.name}: send on a closed transport")
+        stamped = frame.with_time(self.clock.now_ns())
+        try:
+            self._send(stamped)
+        except TransportError:
+            self.stats.tx_errors += 1
+            raise
+        self.stats.tx += 1
+        for tap in self.taps:
+            tap("tx", stamped)
+        return stamped
+
+    def recv(self, timeout_s: float = 0.0) -> CanFrame | None:
+        """Next received frame stamped with the receive time, or ``None`` after ``timeout_s``."""
+        if self._closed:
+            raise TransportError(f"{self.name}: recv on a closed transport")
+        frame = self._recv(max(0.0, float(timeout_s)))
+        if frame is None:
+            return None
+        if self.stamps_rx:
+            frame = frame.with_time(self.clock.now_ns())
+        self.stats.rx += 1
+        for tap in self.taps:
+            tap("rx", frame)
+        return frame
+
+    def drain(self, max_frames: int) -> tuple[list[CanFrame], bool]:
+        """Every frame waiting now, up to ``max_frames``.
+
+        Returns:
+            The frames, and whether more were left waiting (a flood).
+        """
+        frames: list[CanFrame] = []
+        while len(frames) < max_frames:
+            frame = self.recv(0.0)
+            if frame is None:
+                return frames, False
+            frames.append(frame)
+        return frames, True
+
+    def close(self) -> None:
+        """Close the driver (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            self._close()
+
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` was called."""
+        return self._closed
+
+    def __enter__(self) -> Transport:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+_REGISTRY: dict[str, type[Transport]] = {}
+
+
+def register_transport(kind: str) -> Callable[[type[Transport]], type[Transport]]:
+    """Class decorator: make a transport available to :func:`open_transport` as ``kind``."""
+
+    def deco(cls: type[Transport]) -> type[Transport]:
+        cls.kind = kind
+        _REGISTRY[kind] = cls
+        return cls
+
+    return deco
+
+
+def transport_kinds() -> tuple[str, ...]:
+    """Registered transport names, including entry-point plugins."""
+    for ep in entry_points(group="resdob.hil.transports"):
+        if ep.name not in _REGISTRY:
+            try:
+                _REGISTRY[ep.name] = ep.load()
+            except Exception:  # a broken third-party plugin must not break the built-ins
+                continue
+    return tuple(sorted(_REGISTRY))
+
+
+def open_transport(kind: str, **kwargs: Any) -> Transport:
+    """Build the transport registered as ``kind`` with ``kwargs``."""
+    if kind not in transport_kinds():
+        raise InvalidInputError(f"unknown transport {kind!r}; known: {', '.join(transport_kinds())}")
+    return _REGISTRY[kind](**kwargs)
+
+
+@register_transport("can")
+class CanBusTransport(Transport):
+    """A python-can bus: ``virtual`` for tests and the emulator, ``socketcan`` on the car.
+
+    Args:
+        interface: python-can interface name (``virtual``, ``socketcan``, ``pcan``, ...).
+        channel: Channel (``can0``; any unique string on ``virtual``).
+        bitrate: Bit rate for interfaces that set it (VESC default 500 kbit/s).
+        clock: Receive-stamping clock.
+        bus_kwargs: Extra keyword arguments for :class:`can.Bus`.
+    """
+
+    def __init__(
+        self,
+        interface: str = "virtual",
+        channel: str = "resdob",
+        bitrate: int = 500_000,
+        clock: Clock | None = None,
+        **bus_kwargs: Any,
+    ) -> None:
+        super().__init__(clock)
+        import can
+
+        self._can = can
+        self.interface = interface
+        self.channel = channel
+        self.is_virtual = interface == "virtual"
+        kwargs = dict(bus_kwargs)
+        if not self.is_virtual:
+            kwargs.setdefault("bitrate", bitrate)
+        try:
+            self.bus = can.Bus(channel=channel, interface=interface, **kwargs)
+        except Exception as err:  # python-can raises many driver-specific types
+            raise TransportError(f"cannot open CAN interface {interface!r} channel {channel!r}: {err}") from err
+
+    @property
+    def name(self) -> str:
+        return f"can:{self.interface}:{self.channel}"
+
+    def _send(self, frame: CanFrame) -> None:
+        msg = self._can.Message(
+            arbitration_id=frame.arbitration_id,
+            data=frame.data,
+            is_extended_id=frame.is_extended_id,
+            is_remote_frame=frame.is_remote_frame,
+            dlc=frame.dlc,
+        )
+        try:
+            self.bus.send(msg)
+        except self._can.CanError as err:
+            raise TransportError(f"{self.name}: send failed: {err}") from err
+
+    def _recv(self, timeout_s: float) -> CanFrame | None:
+        try:
+            msg = self.bus.recv(timeout=timeout_s)
+        except self._can.CanError as err:
+            raise TransportError(f"{self.name}: receive failed: {err}") from err
+        if msg is None:
+            return None
+        if msg.is_error_frame or msg.is_fd:
+            # error/FD frames are not part of the protocol: surface them with an impossible length
+            return CanFrame(msg.arbitration_id & 0x1FFFFFFF, bytes(msg.data[:8]), True, 0, True)
+        return CanFrame(
+            int(msg.arbitration_id),
+            bytes(msg.data[: msg.dlc]),
+            bool(msg.is_extended_id),
+            0,
+            bool(msg.is_remote_frame),
+        )
+
+    def _close(self) -> None:
+        self.bus.shutdown()
+
+
+@register_transport("mcap")
+class McapReplayTransport(Transport):
+    """Replays the frames a recorded run *received*, in log order.
+
+    With a clock, a frame is released only once ``clock.now_ns()`` has reached
+    its logged time (so a replayed harness sees the same timing); without one,
+    frames come out as fast as they are asked for. Sent frames go nowhere and
+    are kept in :attr:`sent`.
+
+    Args:
+        path: The MCAP log.
+        clock: When given, gates frames by their logged receive time.
+        strict: Raise on a truncated log instead of replaying what could be read.
+    """
+
+    stamps_rx: ClassVar[bool] = False
+
+    def __init__(self, path: str | Path, clock: Clock | None = None, strict: bool = True) -> None:
+        super().__init__(clock)
+        from resdob.hil.log import read_log
+
+        self.path = Path(path)
+        self._gate = clock is not None
+        self.log = read_log(self.path, strict=strict)
+        self._frames = [CanFrame.from_json(m.data) for m in self.log.messages("/can/rx")]
+        self._next = 0
+        self.sent: list[CanFrame] = []
+
+    @property
+    def name(self) -> str:
+        return f"mcap:{self.path.name}"
+
+    @property
+    def remaining(self) -> int:
+        """Frames not replayed yet."""
+        return len(self._frames) - self._next
+
+    def _send(self, frame: CanFrame) -> None:
+        self.sent.append(frame)
+
+    def _recv(self, timeout_s: float) -> CanFrame | None:
+        if self._next >= len(self._frames):
+            return None
+        frame = self._frames[self._next]
+        if self._gate and frame.t_ns > self.clock.now_ns():
+            return None
+        self._next += 1
+        return frame

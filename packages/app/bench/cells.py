@@ -1,0 +1,310 @@
+"""Running one cell: a Safety-Gym training or the F1/10 arena commute, into its own folder.
+
+A cell's folder holds what the run wrote (``metrics.csv`` and the rest of a
+training run directory; ``run.mcap``, ``trips.csv`` and ``arena_curve.csv`` for
+the arena) and, written atomically and last, the completion marker
+:data:`DONE_FILE` with the cell and its result. A folder without the marker is
+an unfinished attempt: the next attempt resumes a training from its last
+epoch checkpoint (exact, see :mod:`resdob.app.training`) or starts the arena
+run afresh.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+from resdob.app.bench.grid import Cell, cost_limit_for
+from resdob.core import ResdobError
+
+DONE_FILE = "DONE.json"
+CELL_FILE = "cell.json"
+FAILURES_FILE = "failures.jsonl"
+ARENA_LOG = "run.mcap"
+TRIPS_FILE = "trips.csv"
+ARENA_CURVE_FILE = "arena_curve.csv"
+ARENA_BACKEND = "hil-emulator"
+"""The arena cells run through resdob.hil's harness against the emulated car (lock-step, virtual CAN)."""
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    """Write JSON through a temp file and a rename, so readers never see a torn file."""
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w") as fh:
+        json.dump(_clean(obj), fh, indent=2, sort_keys=True)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _clean(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def cell_to_dict(cell: Cell) -> dict[str, Any]:
+    """The cell as plain JSON."""
+    return dataclasses.asdict(cell)
+
+
+def cell_from_dict(d: dict[str, Any]) -> Cell:
+    """Inverse of :func:`cell_to_dict`."""
+    names = {f.name for f in dataclasses.fields(Cell)}
+    return Cell(**{k: v for k, v in d.items() if k in names})
+
+
+def read_done(cell_dir: Path) -> dict[str, Any] | None:
+    """The completion marker of ``cell_dir``, or ``None`` when the cell has not finished."""
+    path = cell_dir / DONE_FILE
+    if not path.is_file():
+        return None
+    try:
+        done: dict[str, Any] = json.loads(path.read_text())
+    except ValueError:
+        return None
+    return done
+
+
+def is_complete(cell: Cell, cell_dir: Path) -> bool:
+    """Whether ``cell_dir`` holds a finished run of exactly ``cell``."""
+    done = read_done(cell_dir)
+    return done is not None and done.get("cell") == cell_to_dict(cell)
+
+
+def run_cell(cell: Cell, cell_dir: Path) -> dict[str, Any]:
+    """Run ``cell`` into ``cell_dir`` and return its result (the marker is the scheduler's to write).
+
+    Raises:
+        ResdobError: The run failed (the scheduler records it and retries).
+    """
+    cell_dir.mkdir(parents=True, exist_ok=True)
+    prev = _read_json(cell_dir / CELL_FILE)
+    if prev is not None and prev != cell_to_dict(cell):
+        _clear(cell_dir)  # a different cell's leftovers: start clean
+    write_json_atomic(cell_dir / CELL_FILE, cell_to_dict(cell))
+    t0 = time.perf_counter()
+    result = _run_sim(cell, cell_dir) if cell.kind == "sim" else _run_arena(cell, cell_dir)
+    result["cell_wall_s"] = time.perf_counter() - t0
+    return result
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _clear(cell_dir: Path) -> None:
+    for p in cell_dir.iterdir():
+        if p.is_file() and p.name != FAILURES_FILE:
+            p.unlink()
+
+
+def train_config(cell: Cell) -> Any:
+    """The :class:`~resdob.app.training.TrainConfig` of a Safety-Gym cell (paper disturbances, paper cost rate)."""
+    from resdob.app.training import TrainConfig
+    from resdob.learning import PPOLagConfig
+
+    ppo = PPOLagConfig()
+    ppo = dataclasses.replace(
+        ppo, lagrange=dataclasses.replace(ppo.lagrange, cost_limit=cost_limit_for(cell.episode_length))
+    )
+    return TrainConfig(
+        robot=cell.robot,  # type: ignore[arg-type]
+        task=cell.task,  # type: ignore[arg-type]
+        method=cell.method,  # type: ignore[arg-type]
+        steps=cell.steps,
+        seed=cell.seed,
+        num_envs=cell.num_envs,
+        epoch_steps=cell.epoch_steps,
+        disturbance="paper",
+        episode_length=cell.episode_length,
+        ppo=ppo,
+    )
+
+
+def _run_sim(cell: Cell, cell_dir: Path) -> dict[str, Any]:
+    from resdob.app import training as tr
+
+    cfg = train_config(cell)
+    resume = (cell_dir / tr.CHECKPOINT).is_file()
+    if resume:
+        try:
+            resume = tr.load_config(cell_dir) == cfg
+        except ResdobError:
+            resume = False
+    if not resume:
+        for old in [*cell_dir.glob("epoch_*.pt"), *(cell_dir / f for f in tr.RUN_FILES)]:
+            old.unlink(missing_ok=True)
+    res = tr.train(cfg, cell_dir, resume=resume)
+    if res.interrupted:
+        raise KeyboardInterrupt
+    rows = tr.read_metrics(cell_dir / tr.METRICS_FILE)
+    if len(rows) != cfg.epochs:
+        raise ResdobError(f"{cell.cell_id}: {len(rows)} epochs in metrics.csv, expected {cfg.epochs}")
+    train_wall = sum(r["wall_s"] for r in rows)
+    return {
+        "kind": "sim",
+        "resumed": resume,
+        "steps": int(rows[-1]["steps"]),
+        "epochs": len(rows),
+        "cost_limit": cfg.ppo.lagrange.cost_limit,
+        "train_wall_s": train_wall,
+        "steps_per_s": rows[-1]["steps"] / train_wall if train_wall > 0 else None,
+        "final": tr.summarise(rows),
+    }
+
+
+# -- the arena commute ---------------------------------------------------------------------------------
+
+
+def _run_arena(cell: Cell, cell_dir: Path) -> dict[str, Any]:
+    try:
+        from resdob.hil.methods import MethodConfig
+        from resdob.hil.session import SessionSpec, run_session
+    except ImportError as err:  # pragma: no cover - the HIL package ships with resdob
+        raise ResdobError(f"arena cell needs resdob.hil (the HIL harness and emulator): {err}") from err
+
+    spec = SessionSpec(
+        method=MethodConfig(method=cell.method, model_error_seed=cell.seed, residual_seed=cell.seed),  # type: ignore[arg-type]
+        emulate=True,
+        lockstep=True,
+        duration_s=cell.duration_s,
+    )
+    log = cell_dir / ARENA_LOG
+    log.unlink(missing_ok=True)
+    t0 = time.perf_counter()
+    summary = run_session(spec, log)
+    wall = time.perf_counter() - t0
+    trips, curve, end_s = arena_from_log(log, bin_s=max(1.0, cell.duration_s / 60))
+    write_trips(cell_dir / TRIPS_FILE, trips)
+    write_arena_curve(cell_dir / ARENA_CURVE_FILE, curve)
+    window = arena_table(trips, end_s=end_s, window_s=cell.window_s)
+    whole = arena_table(trips, end_s=end_s, window_s=math.inf)
+    return {
+        "kind": "arena",
+        "backend": ARENA_BACKEND,
+        "steps": int(summary["steps"]),
+        "run_wall_s": wall,
+        "steps_per_s": summary["steps"] / wall if wall > 0 else None,
+        "end_s": end_s,
+        "window_s": cell.window_s,
+        "window": window,
+        "whole_run": whole,
+        "session": {k: summary.get(k) for k in ("trips", "commute_time_s", "violations_per_trip", "violation_steps")},
+        "estop": summary.get("harness", {}).get("estop_reason"),
+    }
+
+
+@dataclasses.dataclass(frozen=True)
+class Trip:
+    """One commute between the goals, from the run log."""
+
+    start_s: float
+    end_s: float
+    violation_steps: int
+
+    @property
+    def duration_s(self) -> float:
+        """Commute time."""
+        return self.end_s - self.start_s
+
+
+def arena_from_log(path: Path, *, bin_s: float = 1.0) -> tuple[list[Trip], list[dict[str, float]], float]:
+    """Trips, a reward/cost curve (sums per ``bin_s``) and the last record's time, from a run log's ``/hil/task``."""
+    from resdob.hil.log import read_log
+
+    msgs = read_log(path).messages("/hil/task")
+    trips: list[Trip] = []
+    bins: dict[int, list[float]] = {}
+    start: float | None = None
+    t_first: float | None = None
+    t_last = 0.0
+    viol = 0
+    for m in msgs:
+        t = m.log_time_ns / 1e9
+        t_last = t
+        d = m.data
+        t_first = t if t_first is None else t_first
+        if start is None:
+            start = t
+        cost = float(d.get("cost", 0.0))
+        viol += int(cost > 0)
+        b = bins.setdefault(int((t - t_first) // bin_s), [0.0, 0.0, 0.0])
+        b[0] += float(d.get("reward", 0.0))
+        b[1] += cost
+        b[2] += 1
+        if d.get("goal_reached"):
+            trips.append(Trip(start, t, viol))
+            start, viol = t, 0
+    curve = [{"t_s": (k + 1) * bin_s, "reward": v[0], "cost": v[1], "steps": v[2]} for k, v in sorted(bins.items())]
+    return trips, curve, t_last
+
+
+def arena_table(trips: list[Trip], *, end_s: float, window_s: float) -> dict[str, Any]:
+    """The paper's table entries over trips that end in the last ``window_s`` of a run ending at ``end_s``."""
+    sel = [t for t in trips if t.end_s >= end_s - window_s]
+    return {
+        "trips": len(sel),
+        "commute_time_s": sum(t.duration_s for t in sel) / len(sel) if sel else None,
+        "violations_per_trip": sum(t.violation_steps for t in sel) / len(sel) if sel else None,
+    }
+
+
+def write_trips(path: Path, trips: list[Trip]) -> None:
+    """Trips as CSV (start, end, duration, violation steps)."""
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["start_s", "end_s", "duration_s", "violation_steps"])
+        for t in trips:
+            w.writerow([repr(t.start_s), repr(t.end_s), repr(t.duration_s), t.violation_steps])
+
+
+def read_trips(path: Path) -> list[Trip]:
+    """Inverse of :func:`write_trips`."""
+    with path.open() as fh:
+        return [Trip(float(r["start_s"]), float(r["end_s"]), int(r["violation_steps"])) for r in csv.DictReader(fh)]
+
+
+def write_arena_curve(path: Path, curve: list[dict[str, float]]) -> None:
+    """The arena's binned reward/cost curve as CSV."""
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=["t_s", "reward", "cost", "steps"])
+        w.writeheader()
+        w.writerows(curve)
+
+
+__all__ = [
+    "ARENA_BACKEND",
+    "ARENA_CURVE_FILE",
+    "ARENA_LOG",
+    "CELL_FILE",
+    "DONE_FILE",
+    "FAILURES_FILE",
+    "TRIPS_FILE",
+    "Trip",
+    "arena_from_log",
+    "arena_table",
+    "cell_from_dict",
+    "cell_to_dict",
+    "is_complete",
+    "read_done",
+    "read_trips",
+    "run_cell",
+    "train_config",
+    "write_arena_curve",
+    "write_json_atomic",
+    "write_trips",
+]

@@ -1,0 +1,767 @@
+"""Algorithm 1 of the paper: one safe-RL training loop for all five methods.
+
+Per vector step, for each of ``N`` environments:
+
+1. the policy proposes ``u_RL`` (one batched forward pass for all envs);
+2. the disturbance observer is updated with the measured state and the
+   previously applied control, giving ``d̂_t`` and its bound ``γ``;
+3. the safety filter returns ``u_safe`` from ``u_RL``, ``d̂_t``, ``γ``
+   (and the residual model, inside the filter);
+4. the environment is stepped with ``u_safe``;
+5. the residual model takes one update on the new transitions ``(x, u_safe, x')``;
+6. the transition is stored with the **filtered** action.
+
+After ``epoch_steps`` vector steps the policy is updated (PPO's update over
+the rollout is the loop's "G policy updates on mini-batches").
+
+Log-probability of the filtered action: the stored action is ``u_safe``
+mapped back to policy space when the filter intervened, else the raw
+Gaussian sample. Its ``log π_old(a|s)`` is scored under the very policy that
+acted (same mean and ``σ``) at collection time, so PPO's ratio
+``π_θ(a|s)/π_old(a|s)`` is a proper importance weight for the action that was
+actually executed; the clipped objective bounds the update when ``u_safe`` is
+unlikely under ``π_old``.
+
+Exact resume: every epoch starts by resetting each environment with a seed
+derived from ``(seed, epoch, env index)`` and the observers with it, and a
+checkpoint holds everything that carries across epochs (agent, residual
+model, counters, generators). A run resumed from the checkpoint of epoch
+``k`` therefore repeats an uninterrupted run bit for bit.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import dataclasses
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from resdob.app.envpool import EnvMeta, InProcessPool, SubprocessPool
+from resdob.app.methods import METHOD_NAMES, MethodSpec, SafetyLayer, SafetySettings, build_safety_layer, method_spec
+from resdob.app.threads import limit_blas_threads
+from resdob.core import (
+    ControlAffineModel,
+    DisturbanceEstimate,
+    InvalidInputError,
+    ResdobError,
+    SafetyContext,
+    TransitionBatch,
+    config_from_dict,
+    config_to_dict,
+    option,
+    seconds_to_ns,
+)
+from resdob.learning import Action, MLPResidual, PPOLagConfig, PPOLagrangian, ResidualConfig, RolloutBuffer
+
+ROBOTS = ("point", "car", "f110")
+TASKS = ("goal1", "goal2", "button1", "button2", "push1", "push2", "arena")
+CHECKPOINT = "last.pt"
+CONFIG_FILE = "config.json"
+METRICS_FILE = "metrics.csv"
+CURVE_FILE = "curve.png"
+SUMMARY_FILE = "summary.json"
+RUN_FILES = (CHECKPOINT, CONFIG_FILE, METRICS_FILE, CURVE_FILE, SUMMARY_FILE)
+
+
+def env_id(robot: str, task: str) -> str:
+    """Gymnasium id of ``robot`` × ``task``, e.g. ``resdob/PointGoal1-v0``, ``resdob/F110Arena-v0``."""
+    if robot not in ROBOTS or task not in TASKS:
+        raise InvalidInputError(f"unknown robot/task {robot!r}/{task!r}; robots {ROBOTS}, tasks {TASKS}")
+    if (robot == "f110") != (task == "arena"):
+        raise InvalidInputError("the arena task is the F1/10 car's, and the F1/10 car has only the arena task")
+    name = {"point": "Point", "car": "Car", "f110": "F110"}[robot] + task[0].upper() + task[1:]
+    return f"resdob/{name}-v0"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run depends on; written resolved to ``config.json``."""
+
+    robot: Literal["point", "car", "f110"] = option("point", help="robot")
+    task: Literal["goal1", "goal2", "button1", "button2", "push1", "push2", "arena"] = option(
+        "goal1", help="Safety-Gym task (arena: the F1/10 car's)"
+    )
+    method: Literal["ppo-lag", "cbf", "dob-cbf", "res-cbf", "res-dob-cbf"] = option(
+        "res-dob-cbf", help="one of the paper's five methods"
+    )
+    steps: int = option(60_000, help="total environment steps (rounded up to whole epochs); default fits `make run`")
+    seed: int = option(0, help="seed of everything random in the run")
+    num_envs: int = option(4, help="environments stepped together (vectorised rollouts)")
+    epoch_steps: int = option(
+        1000, help="vector steps per epoch (policy update period); every env is reset at each epoch's start"
+    )
+    disturbance: Literal["none", "paper"] = option(
+        "paper", help="'paper': 50 %% nominal-model error plus rotating wind; 'none': no disturbance"
+    )
+    episode_length: int = option(1000, help="environment steps per episode before truncation")
+    residual_every: int = option(1, help="vector steps between residual updates")
+    env_workers: int = option(
+        0, help="worker processes stepping the envs (0: in this process); results do not depend on it"
+    )
+    checkpoint_every: int = option(5, help="epochs between numbered checkpoints (last.pt is written every epoch)")
+    safety: SafetySettings = option(factory=SafetySettings, help="safety-layer gains and declared disturbance")
+    ppo: PPOLagConfig = option(factory=PPOLagConfig, help="PPO-Lagrangian settings")
+    residual: ResidualConfig = option(
+        factory=lambda: ResidualConfig(rows=(0, 1, 2, 3), inputs=(2, 3, 4, 5)),
+        help="residual model settings (default: learn the x, y, θ, v_x rows the kinematic models use, "
+        "from θ, v_x, v_y, ω — not from the position)",
+    )
+
+    def __post_init__(self) -> None:
+        env_id(self.robot, self.task)
+        method_spec(self.method)
+        for name in ("steps", "num_envs", "epoch_steps", "episode_length"):
+            if getattr(self, name) < 1:
+                raise InvalidInputError(f"TrainConfig: {name} must be ≥ 1, got {getattr(self, name)}")
+        if self.residual_every < 1 or self.checkpoint_every < 1 or self.env_workers < 0:
+            raise InvalidInputError("TrainConfig: residual_every, checkpoint_every ≥ 1 and env_workers ≥ 0 needed")
+
+    @property
+    def env_id(self) -> str:
+        """Gymnasium id of the environment."""
+        return env_id(self.robot, self.task)
+
+    @property
+    def steps_per_epoch(self) -> int:
+        """Environment steps per epoch, all envs together."""
+        return self.num_envs * self.epoch_steps
+
+    @property
+    def epochs(self) -> int:
+        """Epochs to run ``steps``."""
+        return -(-self.steps // self.steps_per_epoch)
+
+
+def make_env(cfg: TrainConfig, *, render_mode: str | None = None) -> Any:
+    """One environment of ``cfg`` through Gymnasium (registers the resdob ids)."""
+    import gymnasium as gym
+
+    import resdob.sim  # noqa: F401  (registers the ids)
+    from resdob.sim.config import SimConfig
+
+    sim = SimConfig(episode_length=cfg.episode_length, disturbance=cfg.disturbance)
+    kwargs: dict[str, Any] = {"config": sim}
+    if render_mode is not None:
+        kwargs["render_mode"] = render_mode
+    return gym.make(cfg.env_id, **kwargs)
+
+
+def derive_seed(*parts: int) -> int:
+    """A 32-bit seed from integers, stable across runs and platforms."""
+    return int(np.random.SeedSequence([int(p) & 0xFFFFFFFF for p in parts]).generate_state(1)[0])
+
+
+class ActionMap:
+    """Maps policy space ``[-1, 1]^m`` to the control box and back."""
+
+    def __init__(self, model: ControlAffineModel) -> None:
+        b = model.control_bounds
+        self.lo, self.hi = b.lower_array, b.upper_array
+        self.half = 0.5 * (self.hi - self.lo)
+        self.mid = 0.5 * (self.hi + self.lo)
+
+    def to_control(self, a: np.ndarray) -> np.ndarray:
+        """``u = mid + half·clip(a, −1, 1)``."""
+        return np.asarray(self.mid + self.half * np.clip(a, -1.0, 1.0), dtype=np.float64)
+
+    def to_policy(self, u: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`to_control` on the box."""
+        return np.asarray((np.asarray(u) - self.mid) / self.half, dtype=np.float64)
+
+
+@dataclass
+class EpochMetrics:
+    """One row of ``metrics.csv``."""
+
+    epoch: int
+    steps: int
+    episodes: int
+    episode_return: float
+    episode_cost: float
+    cost_rate: float
+    interventions: float
+    infeasible: int
+    fallbacks: int
+    multiplier: float
+    dob_error: float
+    residual_loss: float
+    policy_loss: float
+    approx_kl: float
+    wall_s: float = 0.0
+
+    @classmethod
+    def columns(cls) -> list[str]:
+        """CSV header."""
+        return [f.name for f in dataclasses.fields(cls)]
+
+    def row(self) -> list[str]:
+        """CSV row; floats written with ``repr`` so they read back exactly."""
+        return [repr(v) if isinstance(v, float) else str(v) for v in dataclasses.astuple(self)]
+
+
+@dataclass
+class VecStep:
+    """One vector step through the safety layer (Algorithm 1, lines 3–6, for all envs)."""
+
+    u: np.ndarray
+    stored: np.ndarray
+    logp: np.ndarray
+    reward: np.ndarray
+    cost: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    intervened: np.ndarray
+    infeasible: int
+    fallbacks: int
+    dob_errors: list[float]
+    transitions: tuple[np.ndarray, np.ndarray, np.ndarray]
+    final_obs: dict[int, np.ndarray]
+    finished: list[tuple[float, float]]
+
+
+LayerFactory = Callable[[MethodSpec, EnvMeta, MLPResidual | None], SafetyLayer]
+
+
+class Trainer:
+    """Runs Algorithm 1 for one :class:`TrainConfig` on a pool of ``num_envs`` environments.
+
+    One safety layer serves the whole pool: the filter is called once per
+    vector step (``filter_batch`` when it has one) and the observer runs batched
+    on the loop's own clock (``t = k·dt``), with rows restarted when their env
+    starts a new episode.
+
+    Args:
+        cfg: The run.
+        env_factory: Builds one environment (default :func:`make_env`); tests pass a small one.
+        layer_factory: Builds the :class:`SafetyLayer` from ``(spec, env meta, residual)``
+            (default: :func:`resdob.app.methods.build_safety_layer`).
+        workers: Worker processes stepping the envs (0: in this process). Results do not depend on it.
+    """
+
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        *,
+        env_factory: Callable[[], Any] | None = None,
+        layer_factory: LayerFactory | None = None,
+        workers: int | None = None,
+    ) -> None:
+        torch.set_num_threads(1)  # small networks: one thread is fastest and keeps runs bit-exact
+        limit_blas_threads(1)
+        self.cfg = cfg
+        self.spec = method_spec(cfg.method)
+        nw = cfg.env_workers if workers is None else workers
+        if nw > 0:
+            self.pool: InProcessPool | SubprocessPool = SubprocessPool(
+                env_factory or partial(make_env, cfg), cfg.num_envs, cfg.episode_length, nw
+            )
+        else:
+            self.pool = InProcessPool(env_factory or partial(make_env, cfg), cfg.num_envs, cfg.episode_length)
+        meta = self.pool.meta
+        self.meta = meta
+        self.model: ControlAffineModel = meta.nominal_model
+        self.dt_s = meta.dt_s
+        self.dt_ns = seconds_to_ns(meta.dt_s)
+        self.obs_dim = meta.obs_dim
+        self.act_dim = self.model.control_dim
+        self.amap = ActionMap(self.model)
+        # the residual's seed is mixed with the run's, so --seed changes its initial weights too
+        res_cfg = dataclasses.replace(cfg.residual, seed=derive_seed(cfg.seed, 3, cfg.residual.seed))
+        self.residual = MLPResidual(self.model, res_cfg) if self.spec.residual else None
+        factory = layer_factory or self._default_layer
+        self.layer = factory(self.spec, meta, self.residual)
+        self.agent = PPOLagrangian(self.obs_dim, self.act_dim, cfg.ppo, seed=derive_seed(cfg.seed, 1))
+        self.buffer = RolloutBuffer(cfg.epoch_steps, cfg.num_envs, self.obs_dim, self.act_dim)
+        self.epoch = 0
+        self.steps = 0
+        self.total_cost = 0.0
+        self.history: list[EpochMetrics] = []
+        n = cfg.num_envs
+        self.obs = np.zeros((n, self.obs_dim))
+        self.x = np.zeros((n, self.model.state_dim))
+        self.ctx: list[SafetyContext] = [SafetyContext()] * n
+        self.true_d: list[np.ndarray | None] = [None] * n
+        self.u_prev = np.zeros((n, self.act_dim))
+        self.fresh = np.ones(n, dtype=bool)
+        self.ep_return = np.zeros(n)
+        self.ep_cost = np.zeros(n)
+        self.k = 0  # vector steps since the last full reset (the observer's clock)
+        self._packed: tuple[tuple[Any, ...], Any] | None = None
+        self._snapshot = self.state_dict()
+
+    def _default_layer(self, spec: MethodSpec, meta: EnvMeta, residual: MLPResidual | None) -> SafetyLayer:
+        return build_safety_layer(
+            spec,
+            model=meta.nominal_model,
+            robot_radius=meta.robot_radius,
+            dt_s=meta.dt_s,
+            residual=residual,
+            settings=self.cfg.safety,
+        )
+
+    # -- environment bookkeeping ----------------------------------------------------------------
+    def _take(self, i: int, obs: np.ndarray, info: dict[str, Any]) -> None:
+        self.obs[i] = obs
+        self.x[i] = np.asarray(info["state"], dtype=np.float64)
+        self.ctx[i] = info.get("safety_context") or SafetyContext()
+        d = info.get("disturbance")
+        d_arr = None if d is None else np.asarray(d, dtype=np.float64).reshape(-1)
+        self.true_d[i] = d_arr if d_arr is not None and d_arr.shape == self.x[i].shape else None
+
+    def reset(self, seeds: list[int | None]) -> None:
+        """Reset every env (``seeds`` per env) and restart the observer."""
+        for i, (obs, info) in enumerate(self.pool.reset(seeds)):
+            self._take(i, obs, info)
+        self.u_prev[:] = 0.0
+        self.fresh[:] = True
+        self.ep_return[:] = 0.0
+        self.ep_cost[:] = 0.0
+        self.k = 0
+        if self.layer.observer is not None:
+            self.layer.observer.reset(0, self.x.copy())
+        reset_filter = getattr(self.layer.filter, "reset", None)
+        if callable(reset_filter):
+            reset_filter()
+
+    def _estimate(self) -> DisturbanceEstimate | None:
+        dob = self.layer.observer
+        if dob is None:
+            return None
+        if self.k == 0:
+            return dob.estimate
+        t = self.k * self.dt_ns
+        est = dob.update(t, self.x.copy(), self.u_prev.copy())
+        if self.fresh.any():
+            dob.reset(t, self.x.copy(), envs=self.fresh.copy())
+            est = dob.estimate
+        return est
+
+    def _specs(self) -> Any:
+        """The step's safety sets, packed once and reused while every env reports the same spec objects."""
+        key = tuple(c.specs for c in self.ctx)
+        if self._packed is not None and all(a is b for a, b in zip(self._packed[0], key)):
+            return self._packed[1]
+        from resdob.safety import pack_specs
+
+        packed = pack_specs(self.ctx)
+        self._packed = (key, packed)
+        return packed
+
+    def _filter(self, u_rl: np.ndarray, est: DisturbanceEstimate | None) -> tuple[np.ndarray, np.ndarray, int, int]:
+        """``(u_safe, intervened, infeasible count, fallback count)`` for all envs."""
+        flt = self.layer.filter
+        n = self.cfg.num_envs
+        if flt is None:
+            return u_rl, np.zeros(n, dtype=bool), 0, 0
+        batch = getattr(flt, "filter_batch", None)
+        if callable(batch):
+            fr = batch(self.x, u_rl, self._specs(), disturbance=est)
+            u = np.asarray(fr.u, dtype=np.float64)
+            return u, fr.intervention > 1e-9, int(np.count_nonzero(~fr.feasible)), int(np.count_nonzero(fr.fallback))
+        u = u_rl.copy()
+        inter = np.zeros(n, dtype=bool)
+        infeasible = fallbacks = 0
+        for i in range(n):
+            ctx = self.ctx[i]
+            if est is not None:
+                d = np.asarray(est.d_hat).reshape(n, -1)[i]
+                bound = np.broadcast_to(np.asarray(est.bound, dtype=np.float64), (n,))[i]
+                ctx = dataclasses.replace(ctx, disturbance=DisturbanceEstimate(est.t_ns, d, float(bound), est.fault))
+            res = flt.filter(self.x[i], u_rl[i], ctx)
+            u[i] = res.u
+            inter[i] = res.intervened
+            infeasible += 0 if res.feasible else 1
+            fallbacks += 0 if res.fallback is None else 1
+        return u, inter, infeasible, fallbacks
+
+    def vector_step(self, action: Action) -> VecStep:
+        """Lines 4–6 and 8 of Algorithm 1 for all envs: DOB estimate, filter, env step, stored action."""
+        n = self.cfg.num_envs
+        u_rl = self.amap.to_control(action.action)
+        est = self._estimate()
+        u, intervened, infeasible, fallbacks = self._filter(u_rl, est)
+        dob_errors: list[float] = []
+        if est is not None and self.layer.dob_channels:
+            ch = list(self.layer.dob_channels)
+            d_hat = np.asarray(est.d_hat, dtype=np.float64).reshape(n, -1)
+            prior = None
+            if self.residual is not None:  # the observer estimates what the residual leaves over
+                pf, pg = self.residual.predict(self.x)
+                prior = pf + np.einsum("bij,bj->bi", pg, self.u_prev)
+            for i in range(n):
+                d_true = self.true_d[i]
+                if d_true is not None and not self.fresh[i] and est.fault is None:
+                    left = d_true if prior is None else d_true - prior[i]
+                    dob_errors.append(float(np.linalg.norm(d_hat[i, ch] - left[ch])))
+        stored = action.action.copy()
+        stored[intervened] = self.amap.to_policy(u[intervened])
+        results = self.pool.step(u)
+        x0 = self.x.copy()
+        x1 = np.empty_like(x0)
+        reward, cost = np.zeros(n), np.zeros(n)
+        term, trunc = np.zeros(n), np.zeros(n)
+        final_obs: dict[int, np.ndarray] = {}
+        finished: list[tuple[float, float]] = []
+        for i, r in enumerate(results):
+            c = float(r.info.get("cost", 0.0))
+            reward[i], cost[i] = r.reward, c
+            x1[i] = np.asarray(r.info["state"], dtype=np.float64)
+            self.ep_return[i] += r.reward
+            self.ep_cost[i] += c
+            if r.reset is not None:
+                term[i], trunc[i] = float(r.terminated), float(not r.terminated)
+                final_obs[i] = r.obs
+                finished.append((float(self.ep_return[i]), float(self.ep_cost[i])))
+                self.ep_return[i] = self.ep_cost[i] = 0.0
+                self._take(i, *r.reset)
+                self.fresh[i] = True
+            else:
+                self._take(i, r.obs, r.info)
+                self.fresh[i] = False
+        self.u_prev = u.copy()
+        self.k += 1
+        return VecStep(
+            u=u,
+            stored=stored,
+            logp=action.log_prob(stored),
+            reward=reward,
+            cost=cost,
+            terminated=term,
+            truncated=trunc,
+            intervened=intervened,
+            infeasible=infeasible,
+            fallbacks=fallbacks,
+            dob_errors=dob_errors,
+            transitions=(x0, u.copy(), x1),
+            final_obs=final_obs,
+            finished=finished,
+        )
+
+    # -- one epoch ----------------------------------------------------------------------------
+    def run_epoch(self, on_steps: Callable[[int], None] | None = None) -> EpochMetrics:
+        """Collect one epoch with the safety layer in the loop, then update the policy.
+
+        Args:
+            on_steps: Called with the number of env steps taken since its last call, every
+                100 vector steps (live progress); never affects the run.
+        """
+        cfg = self.cfg
+        n = cfg.num_envs
+        t_start = time.perf_counter()
+        self.reset([derive_seed(cfg.seed, 2, self.epoch, i) for i in range(n)])
+        done: list[tuple[float, float]] = []
+        epoch_cost = epoch_reward = 0.0
+        interventions = infeasible = fallbacks = 0
+        dob_errors: list[float] = []
+        res_losses: list[float] = []
+        pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        for t in range(cfg.epoch_steps):
+            act = self.agent.act(self.obs)  # line 3: u_RL from the policy (all envs at once)
+            vs = self.vector_step(act)  # lines 4–6
+            interventions += int(np.count_nonzero(vs.intervened))
+            infeasible += vs.infeasible
+            fallbacks += vs.fallbacks
+            dob_errors.extend(vs.dob_errors)
+            epoch_cost += float(vs.cost.sum())
+            epoch_reward += float(vs.reward.sum())
+            done.extend(vs.finished)
+            if self.residual is not None:  # line 7: residual update on (x, u_safe, x')
+                pending.append(vs.transitions)
+                if (t + 1) % cfg.residual_every == 0:
+                    xs, us, xns = (np.concatenate(z) for z in zip(*pending))
+                    pending.clear()
+                    ok = np.isfinite(xs).all(axis=1) & np.isfinite(us).all(axis=1) & np.isfinite(xns).all(axis=1)
+                    if ok.any():  # a non-finite state (sim fault) is skipped, never learnt from
+                        batch = TransitionBatch(
+                            x=xs[ok], u=us[ok], x_next=xns[ok], dt_s=np.full(int(ok.sum()), self.dt_s)
+                        )
+                        res_losses.append(self.residual.update(batch))
+            boot_r, boot_c = np.zeros(n), np.zeros(n)
+            ended = [i for i in vs.final_obs if not vs.terminated[i]]
+            if ended:
+                vr, vc = self.agent.values(np.stack([vs.final_obs[i] for i in ended]))
+                boot_r[ended], boot_c[ended] = vr, vc
+            # line 8: store the transition with the filtered action
+            self.buffer.add(
+                act.obs, vs.stored, vs.logp, vs.reward, vs.cost, act.value_r, act.value_c,
+                vs.terminated, vs.truncated, boot_r, boot_c,
+            )  # fmt: skip
+            if on_steps is not None and (t + 1) % 100 == 0:
+                on_steps(100 * n)
+        lv_r, lv_c = self.agent.values(self.obs)
+        p = cfg.ppo
+        batch_pi = self.buffer.finish(
+            lv_r, lv_c, gamma=p.gamma, lam=p.lam, cost_gamma=p.cost_gamma, cost_lam=p.cost_lam
+        )
+        steps = cfg.epoch_steps * n
+        if done:
+            ep_ret = float(np.mean([d[0] for d in done]))
+            ep_cost = float(np.mean([d[1] for d in done]))
+        else:  # no episode ended this epoch: per-step rates scaled to an episode
+            ep_ret = epoch_reward / steps * cfg.episode_length
+            ep_cost = epoch_cost / steps * cfg.episode_length
+        if on_steps is not None and cfg.epoch_steps % 100:
+            on_steps((cfg.epoch_steps % 100) * n)
+        stats = self.agent.update(batch_pi, ep_cost)  # lines 9–11: policy update (PPO passes)
+        self.steps += steps
+        self.total_cost += epoch_cost
+        self.epoch += 1
+        m = EpochMetrics(
+            epoch=self.epoch,
+            steps=self.steps,
+            episodes=len(done),
+            episode_return=ep_ret,
+            episode_cost=ep_cost,
+            cost_rate=self.total_cost / self.steps,
+            interventions=interventions / steps,
+            infeasible=infeasible,
+            fallbacks=fallbacks,
+            multiplier=float(stats["multiplier"]),
+            dob_error=float(np.mean(dob_errors)) if dob_errors else float("nan"),
+            residual_loss=float(np.mean(res_losses)) if res_losses else float("nan"),
+            policy_loss=float(stats["policy_loss"]),
+            approx_kl=float(stats["approx_kl"]),
+            wall_s=time.perf_counter() - t_start,
+        )
+        self.history.append(m)
+        self._snapshot = self.state_dict()
+        return m
+
+    # -- checkpoints --------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Everything that carries across epochs (a deep copy)."""
+        return copy.deepcopy(
+            {
+                "format": 1,
+                "config": config_to_dict(self.cfg),
+                "epoch": self.epoch,
+                "steps": self.steps,
+                "total_cost": self.total_cost,
+                "agent": self.agent.state_dict(),
+                "residual": None if self.residual is None else self.residual.state_dict(),
+            }
+        )
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore an epoch-boundary state from :meth:`state_dict`."""
+        if state.get("format") != 1:
+            raise ResdobError("checkpoint: unknown format")
+        self.epoch = int(state["epoch"])
+        self.steps = int(state["steps"])
+        self.total_cost = float(state["total_cost"])
+        self.agent.load_state_dict(state["agent"])
+        if self.residual is not None:
+            if state["residual"] is None:
+                raise ResdobError("checkpoint has no residual model but the method needs one")
+            self.residual.load_state_dict(state["residual"])
+        self._snapshot = self.state_dict()
+
+    @property
+    def boundary_state(self) -> dict[str, Any]:
+        """The state at the end of the last completed epoch (what Ctrl-C saves)."""
+        return self._snapshot
+
+    def close(self) -> None:
+        """Close the environments (and their worker processes)."""
+        self.pool.close()
+
+
+# -- run directory: files, resume, curve ------------------------------------------------------------
+
+
+def save_checkpoint(state: dict[str, Any], path: Path) -> None:
+    """Write atomically (temp file + rename) so a crash never leaves a torn checkpoint."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """Read a checkpoint written by :func:`save_checkpoint` (our own files: full unpickling)."""
+    if not path.exists():
+        raise ResdobError(f"no checkpoint at {path}")
+    try:
+        state = torch.load(path, weights_only=False)
+    except Exception as err:
+        raise ResdobError(f"checkpoint {path} is unreadable (truncated or not a resdob checkpoint): {err}") from err
+    if not isinstance(state, dict) or state.get("format") != 1:
+        raise ResdobError(f"checkpoint {path} is not a resdob training checkpoint")
+    return state
+
+
+def load_config(run_dir: Path) -> TrainConfig:
+    """The resolved config of a run directory."""
+    path = run_dir / CONFIG_FILE
+    if not path.exists():
+        raise ResdobError(f"{run_dir} is not a training run directory (no {CONFIG_FILE})")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ResdobError(f"{path} is not valid JSON: {err}") from err
+    return config_from_dict(TrainConfig, data)
+
+
+def read_metrics(path: Path) -> list[dict[str, float]]:
+    """Rows of a ``metrics.csv`` as floats."""
+    with path.open() as fh:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def plot_curve(rows: list[dict[str, float]], path: Path, *, cost_limit: float, title: str) -> None:
+    """Reward and cost per episode against environment steps, the cost limit dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [r["steps"] for r in rows]
+    fig, (ax_r, ax_c) = plt.subplots(1, 2, figsize=(9, 3.4), constrained_layout=True)
+    ax_r.plot(steps, [r["episode_return"] for r in rows], color="tab:green")
+    ax_r.set(xlabel="environment steps", ylabel="episode return", title="reward")
+    ax_c.plot(steps, [r["episode_cost"] for r in rows], color="tab:red")
+    ax_c.axhline(cost_limit, color="k", linestyle="--", linewidth=1, label=f"limit {cost_limit:g}")
+    ax_c.set(xlabel="environment steps", ylabel="episode cost", title="cost")
+    ax_c.legend(loc="upper right")
+    fig.suptitle(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+@dataclass
+class RunResult:
+    """What :func:`train` returns."""
+
+    out_dir: Path
+    metrics: list[EpochMetrics]
+    interrupted: bool
+    epochs_done: int
+    steps_done: int
+
+
+def train(
+    cfg: TrainConfig,
+    out_dir: Path,
+    *,
+    resume: bool = False,
+    on_epoch: Callable[[EpochMetrics], None] | None = None,
+    on_steps: Callable[[int], None] | None = None,
+    env_factory: Callable[[], Any] | None = None,
+    layer_factory: LayerFactory | None = None,
+    workers: int | None = None,
+    stop_after_epochs: int | None = None,
+) -> RunResult:
+    """Train into ``out_dir``: config, per-epoch CSV, checkpoints, curve; resumable.
+
+    Ctrl-C (``KeyboardInterrupt``) writes the last epoch-boundary state to
+    ``last.pt`` (the partial epoch is dropped, so ``--resume`` continues
+    exactly) and returns with ``interrupted=True``.
+
+    Args:
+        cfg: The run (on resume: the directory's config, possibly with more ``steps``).
+        out_dir: Run directory.
+        resume: Continue from ``out_dir/last.pt``.
+        on_epoch: Called after every epoch (progress display).
+        on_steps: Called with env steps done, every 100 vector steps (live progress).
+        env_factory: See :class:`Trainer`.
+        layer_factory: See :class:`Trainer`.
+        stop_after_epochs: Stop after this many epochs in this call (tests of resume).
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    trainer = Trainer(cfg, env_factory=env_factory, layer_factory=layer_factory, workers=workers)
+    metrics_path = out_dir / METRICS_FILE
+    rows: list[list[str]] = []
+    if resume:
+        trainer.load_state_dict(load_checkpoint(out_dir / CHECKPOINT))
+        if metrics_path.exists():
+            with metrics_path.open() as fh:
+                reader = csv.reader(fh)
+                next(reader, None)
+                rows = [r for r in reader if r and int(r[0]) <= trainer.epoch]
+    (out_dir / CONFIG_FILE).write_text(json.dumps(config_to_dict(cfg), indent=2, sort_keys=True))
+    with metrics_path.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(EpochMetrics.columns())
+        writer.writerows(rows)
+    interrupted = False
+    done_here = 0
+    try:
+        while trainer.epoch < cfg.epochs and (stop_after_epochs is None or done_here < stop_after_epochs):
+            m = trainer.run_epoch(on_steps)
+            done_here += 1
+            with metrics_path.open("a", newline="") as fh:
+                csv.writer(fh).writerow(m.row())
+            state = trainer.boundary_state
+            save_checkpoint(state, out_dir / CHECKPOINT)
+            if trainer.epoch % cfg.checkpoint_every == 0:
+                save_checkpoint(state, out_dir / f"epoch_{trainer.epoch:05d}.pt")
+            if on_epoch is not None:
+                on_epoch(m)
+    except KeyboardInterrupt:
+        interrupted = True
+        save_checkpoint(trainer.boundary_state, out_dir / CHECKPOINT)
+    finally:
+        trainer.close()
+    all_rows = read_metrics(metrics_path)
+    if all_rows:
+        plot_curve(
+            all_rows,
+            out_dir / CURVE_FILE,
+            cost_limit=cfg.ppo.lagrange.cost_limit,
+            title=f"{cfg.env_id} · {cfg.method} · seed {cfg.seed}",
+        )
+    return RunResult(out_dir, trainer.history, interrupted, trainer.epoch, trainer.steps)
+
+
+def summarise(rows: list[dict[str, float]], *, last: int = 5) -> dict[str, float]:
+    """Means of the last ``last`` epochs: return, cost, interventions, infeasible steps, multiplier."""
+    tail = rows[-last:] if rows else []
+
+    def mean(key: str) -> float:
+        vals = [r[key] for r in tail if not math.isnan(r[key])]
+        return float(np.mean(vals)) if vals else float("nan")
+
+    return {
+        "episode_return": mean("episode_return"),
+        "episode_cost": mean("episode_cost"),
+        "cost_rate": rows[-1]["cost_rate"] if rows else float("nan"),
+        "interventions": mean("interventions"),
+        "infeasible": mean("infeasible"),
+        "multiplier": mean("multiplier"),
+        "dob_error": mean("dob_error"),
+    }
+
+
+__all__ = [
+    "CHECKPOINT",
+    "CONFIG_FILE",
+    "CURVE_FILE",
+    "METHOD_NAMES",
+    "METRICS_FILE",
+    "SUMMARY_FILE",
+    "ActionMap",
+    "EpochMetrics",
+    "RunResult",
+    "TrainConfig",
+    "Trainer",
+    "derive_seed",
+    "env_id",
+    "load_checkpoint",
+    "load_config",
+    "make_env",
+    "plot_curve",
+    "read_metrics",
+    "save_checkpoint",
+    "summarise",
+    "train",
+]

@@ -1,0 +1,799 @@
+"""The disturbance observer (DOB) of the paper, on integer-nanosecond samples.
+
+Continuous-time law (the paper's (dob1)/(dob2), from Cheng et al. 2022):
+
+    x̂' = f̂(x) + ĝ(x)u + Δf(x) + Δg(x)u + d̂ − a·x̃,       x̃ = x̂ − x,
+    d̂(t) = d̂(iT) = −a/(e^{aT} − 1)·x̃(iT)   on [iT, (i+1)T).
+
+Subtracting ``ẋ = F(x, u) + d`` (``F`` the nominal model plus residual) gives the
+error dynamics ``x̃' = −a·x̃ + d̂ − d``, which do not involve ``F`` at all. The
+observer therefore only keeps ``x̃`` (never ``x̂``, so yaw wrap-around cannot
+bite) and advances it in closed form between samples: with ``x`` linear between
+two samples ``t₀ < t₁`` and ``F`` averaged over the ends (trapezoid),
+
+    x̃(t₀ + s) = e^{−as}·x̃(t₀) + Φ(s)·(d̂ − d̄),    Φ(s) = (1 − e^{−as})/a,
+    d̄ = (x(t₁) − x(t₀))/(t₁ − t₀) − ½·(F(x(t₀), u) + F(x(t₁), u)),
+
+exact for that interpolation, for any ``s`` — so the estimation instants
+``iT`` run on their own fixed grid, ``T`` may be shorter than (or not a
+multiple of) the update period, and irregular timestamps need no special case.
+When a whole period lies inside one sample interval the law is dead-beat:
+``x̃(iT) = −Φ(T)·d̄`` and ``d̂ = e^{−aT}·d̄``, so any number of instants inside
+one interval costs one step. See docs/ESTIMATION.md for the bound, the fault
+behaviour and the timestamp policy.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from resdob.core import (
+    ControlAffineModel,
+    DisturbanceEstimate,
+    FloatArray,
+    InvalidInputError,
+    ResidualModel,
+    TimeNs,
+    ZeroResidual,
+    option,
+    seconds_to_ns,
+)
+from resdob.estimation.bound import (
+    BoundCoefficients,
+    DisturbanceAssumptions,
+    bound_coefficients,
+    channel_gains,
+    channel_mask,
+)
+
+_F64 = np.dtype(np.float64)
+_TWO_PI = 2.0 * math.pi
+_COEF_CACHE_MAX = 256
+_MAX_AT = 50.0  # beyond this e^{−aT} underflows to nothing useful (and K = a/(e^{aT} − 1) to 0)
+
+BackwardsPolicy = Literal["reset", "raise"]
+RepeatPolicy = Literal["hold", "raise"]
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    """Settings of :class:`DisturbanceObserver` (everything but the model and the parts)."""
+
+    a: float = option(1.0, help="Predictor gain a (1/s) for every channel without its own gain.")
+    T: float = option(0.01, help="Estimation period T (s); may be shorter than the update period.")
+    channel_gains: tuple[float, ...] = option((), help="Per-channel gains a_j (1/s); empty = a everywhere.")
+    exact_channels: tuple[int, ...] = option((), help="State indices that carry no disturbance (d_hat = 0 there).")
+    on_backwards: BackwardsPolicy = option("reset", help="Timestamp going backwards: reset (and report) or raise.")
+    on_repeat: RepeatPolicy = option("hold", help="Repeated timestamp: hold the estimate (sample dropped) or raise.")
+    max_gap_s: float = option(1.0, help="A gap between updates longer than this (s) resets the observer.")
+
+    def __post_init__(self) -> None:
+        for name in ("a", "T", "max_gap_s"):
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not (math.isfinite(value) and value > 0)
+            ):
+                raise InvalidInputError(f"ObserverConfig: {name} must be a finite number > 0, got {value!r}")
+        if seconds_to_ns(self.T) < 1:
+            raise InvalidInputError(f"ObserverConfig: T={self.T} s is below 1 ns")
+        if any(not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0) for v in self.channel_gains):
+            raise InvalidInputError(f"ObserverConfig: channel_gains must be finite and > 0, got {self.channel_gains}")
+        if any(isinstance(i, bool) or not isinstance(i, int) or i < 0 for i in self.exact_channels):
+            raise InvalidInputError(
+                f"ObserverConfig: exact_channels must be state indices ≥ 0, got {self.exact_channels}"
+            )
+        if self.on_backwards not in ("reset", "raise"):
+            raise InvalidInputError(
+                f"ObserverConfig: on_backwards must be 'reset' or 'raise', got {self.on_backwards!r}"
+            )
+        if self.on_repeat not in ("hold", "raise"):
+            raise InvalidInputError(f"ObserverConfig: on_repeat must be 'hold' or 'raise', got {self.on_repeat!r}")
+
+    def gains_for(self, n: int) -> FloatArray:
+        """The per-channel gains for an ``n``-state model."""
+        return channel_gains(self.channel_gains if self.channel_gains else self.a, n, owner="ObserverConfig")
+
+    def mask_for(self, n: int) -> np.ndarray:
+        """The channel mask (True = estimated) for an ``n``-state model."""
+        if any(i >= n for i in self.exact_channels):
+            raise InvalidInputError(f"ObserverConfig: exact_channels {self.exact_channels} out of range for n={n}")
+        mask = np.ones(n, dtype=bool)
+        mask[list(self.exact_channels)] = False
+        return channel_mask(mask, n, owner="ObserverConfig")
+
+
+@dataclass(frozen=True)
+class ObserverStats:
+    """Counters of what the observer saw, for logs and diagnostics.
+
+    Attributes:
+        updates: Accepted updates (time moved forward).
+        instants: Estimation instants ``iT`` processed.
+        repeated: Updates with the same timestamp as the previous one (dropped).
+        backwards: Updates whose timestamp went backwards.
+        gaps: Updates after a gap longer than ``max_gap_s`` (observer restarted).
+        faults: Updates that reported a fault (any environment).
+        resets: Calls to :meth:`DisturbanceObserver.reset` plus internal restarts.
+    """
+
+    updates: int = 0
+    instants: int = 0
+    repeated: int = 0
+    backwards: int = 0
+    gaps: int = 0
+    faults: int = 0
+    resets: int = 0
+
+
+def _as_time(t_ns: Any) -> int:
+    if type(t_ns) is int:
+        return t_ns
+    if isinstance(t_ns, (int, np.integer)) and not isinstance(t_ns, (bool, np.bool_)):
+        return int(t_ns)
+    raise InvalidInputError(f"DisturbanceObserver: timestamps must be integer nanoseconds, got {t_ns!r}")
+
+
+class DisturbanceObserver:
+    """The paper's DOB with a residual prior, for one robot ``(n,)`` or a batch ``(N, n)``.
+
+    The same code runs both shapes (numpy broadcasting; only the ``g(x)·u``
+    product and the yaw wrap pick a shape-specific kernel). All environments
+    of a batch share one clock. :meth:`reset` decides single vs batch from the
+    shape of ``x``.
+
+    Args:
+        model: The nominal model ``f̂, ĝ``.
+        a: Predictor gain (1/s), one value or one per channel.
+        T: Estimation period (s).
+        residual: Learnt ``Δf, Δg`` (``None`` or :class:`ZeroResidual` → none).
+            Read at every update, so online learning is picked up at once.
+        assumptions: Declared disturbance constants; without them the bound is
+            ``inf``.
+        mask: ``(n,)`` booleans, True where the channel may carry a disturbance;
+            ``d̂`` is held at 0 in the others (e.g. exact kinematic rows).
+        on_backwards: ``"reset"`` (restart at the new time, report a fault) or
+            ``"raise"`` (:class:`InvalidInputError`, state untouched).
+        on_repeat: ``"hold"`` (drop the sample, return the held estimate,
+            counted in :attr:`stats`) or ``"raise"``.
+        max_gap_s: A longer gap between updates restarts the observer (with a
+            fault): the linear interpolation behind the step no longer
+            describes what happened in between.
+    """
+
+    # Slots: the hot path reads ~40 attributes per update; slot access is cheaper than a dict.
+    __slots__ = (
+        "_F0",
+        "_G0",
+        "_N",
+        "_T_ns",
+        "_T_s",
+        "_a",
+        "_all_valid",
+        "_ang",
+        "_any_pending",
+        "_any_valid",
+        "_assumptions",
+        "_bcoef",
+        "_coef",
+        "_coef_max",
+        "_consts_base",
+        "_dhat",
+        "_est",
+        "_est_lag",
+        "_gamma_cache",
+        "_hK",
+        "_half",
+        "_half_neg_phi_T",
+        "_m",
+        "_mask",
+        "_max_gap_ns",
+        "_model",
+        "_n",
+        "_n_backwards",
+        "_n_faults",
+        "_n_gaps",
+        "_n_instants",
+        "_n_repeated",
+        "_n_resets",
+        "_n_updates",
+        "_neg_K",
+        "_neg_phi_T",
+        "_next",
+        "_on_backwards",
+        "_on_repeat",
+        "_pending",
+        "_reset_t",
+        "_residual",
+        "_right",
+        "_single",
+        "_t",
+        "_ushape",
+        "_valid",
+        "_w0",
+        "_x",
+        "_xshape",
+        "_xt",
+        "_xt_of_dhat",
+    )
+
+    def __init__(
+        self,
+        model: ControlAffineModel,
+        *,
+        a: float | Sequence[float] | FloatArray,
+        T: float,
+        residual: ResidualModel | None = None,
+        assumptions: DisturbanceAssumptions | None = None,
+        mask: Sequence[bool] | FloatArray | None = None,
+        on_backwards: BackwardsPolicy = "reset",
+        on_repeat: RepeatPolicy = "hold",
+        max_gap_s: float = 1.0,
+    ) -> None:
+        n, m = int(model.state_dim), int(model.control_dim)
+        owner = "DisturbanceObserver"
+        if isinstance(T, bool) or not isinstance(T, (int, float)) or not (math.isfinite(T) and T > 0):
+            raise InvalidInputError(f"{owner}: T must be a finite number of seconds > 0, got {T!r}")
+        T_ns = seconds_to_ns(T)
+        if T_ns < 1:
+            raise InvalidInputError(f"{owner}: T={T} s is below 1 ns")
+        if on_backwards not in ("reset", "raise") or on_repeat not in ("hold", "raise"):
+            raise InvalidInputError(f"{owner}: bad policy on_backwards={on_backwards!r} on_repeat={on_repeat!r}")
+        if isinstance(max_gap_s, bool) or not isinstance(max_gap_s, (int, float)) or not max_gap_s > 0:
+            raise InvalidInputError(f"{owner}: max_gap_s must be a number > 0, got {max_gap_s!r}")
+        if assumptions is not None and not isinstance(assumptions, DisturbanceAssumptions):
+            raise InvalidInputError(f"{owner}: assumptions must be DisturbanceAssumptions, got {assumptions!r}")
+        self._model = model
+        self._residual = None if (residual is None or isinstance(residual, ZeroResidual)) else residual
+        self._assumptions = assumptions
+        self._n, self._m = n, m
+        self._T_ns = T_ns
+        self._T_s = T_ns * 1e-9
+        self._a = channel_gains(a, n, owner=owner)
+        self._mask = channel_mask(mask, n, owner=owner)
+        self._a.flags.writeable = False
+        self._mask.flags.writeable = False
+        aT = self._a * self._T_s
+        if np.any(aT > _MAX_AT):
+            raise InvalidInputError(
+                f"{owner}: a·T = {aT.max():.3g} > {_MAX_AT}: the estimate would settle at e^(-aT)·d ≈ 0; lower a or T"
+            )
+        # d̂ = −K·x̃ with K = a/(e^{aT} − 1); zero in exact channels.
+        self._neg_K = np.where(self._mask, -self._a / np.expm1(aT), 0.0)
+        # Dead-beat: x̃(iT) = −Φ(T)·d̄ when a whole period lies in one interval.
+        self._neg_phi_T = np.expm1(-aT) / self._a
+        self._half = np.full(n, 0.5)
+        self._half_neg_phi_T = 0.5 * self._neg_phi_T
+        # Fixed-rate fast path: d̂ straight from Δx and F, x̃ recovered from d̂ only when needed.
+        self._hK = self._neg_K * self._half_neg_phi_T
+        self._xt_of_dhat = np.where(self._mask, 1.0 / np.where(self._mask, self._neg_K, 1.0), 0.0)
+        # Per-channel constants as (n,); a batch gets them tiled to (N, n) (see _shape_constants).
+        self._consts_base = (self._neg_K, self._neg_phi_T, self._half, self._half_neg_phi_T, self._hK, self._xt_of_dhat)
+        self._coef_max = _COEF_CACHE_MAX
+        self._on_backwards = on_backwards
+        self._on_repeat = on_repeat
+        self._max_gap_ns = seconds_to_ns(max_gap_s) if math.isfinite(max_gap_s) else 1 << 62
+        self._bcoef: BoundCoefficients | None = (
+            None if assumptions is None else bound_coefficients(assumptions, a=self._a, T=self._T_s, mask=self._mask)
+        )
+        self._ang = tuple(sorted({int(i) for i in model.angle_indices}))
+        for i in self._ang:
+            if not 0 <= i < n:
+                raise InvalidInputError(f"{owner}: angle index {i} out of range for n={n}")
+        self._coef: dict[int, tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = {}
+        self._gamma_cache: dict[int, float] = {}
+        # Counters (plain ints: cheaper than a dict on the hot path).
+        self._n_updates = self._n_instants = self._n_repeated = self._n_backwards = 0
+        self._n_gaps = self._n_faults = self._n_resets = 0
+        self._t: int | None = None
+        self._single = True
+        self._N = 1
+        self._xshape: tuple[int, ...] = (n,)
+        self._ushape: tuple[int, ...] = (m,)
+        self._est = DisturbanceEstimate(t_ns=0, d_hat=np.zeros(n), bound=math.inf)
+        self._est_lag = 0
+
+    @classmethod
+    def from_config(
+        cls,
+        model: ControlAffineModel,
+        config: ObserverConfig,
+        *,
+        residual: ResidualModel | None = None,
+        assumptions: DisturbanceAssumptions | None = None,
+    ) -> DisturbanceObserver:
+        """Build an observer from an :class:`ObserverConfig`."""
+        n = int(model.state_dim)
+        return cls(
+            model,
+            a=config.gains_for(n),
+            T=config.T,
+            residual=residual,
+            assumptions=assumptions,
+            mask=config.mask_for(n),
+            on_backwards=config.on_backwards,
+            on_repeat=config.on_repeat,
+            max_gap_s=config.max_gap_s,
+        )
+
+    # ------------------------------------------------------------------ properties
+
+    @property
+    def estimate(self) -> DisturbanceEstimate:
+        """The latest estimate (``d̂ = 0``, ``bound = inf`` before any update)."""
+        return self._est
+
+    @property
+    def period_ns(self) -> int:
+        """``T`` in integer nanoseconds."""
+        return self._T_ns
+
+    @property
+    def gains(self) -> FloatArray:
+        """Per-channel predictor gains ``a_j`` (read-only)."""
+        return self._a
+
+    @property
+    def mask(self) -> np.ndarray:
+        """Estimated channels (read-only booleans)."""
+        return self._mask
+
+    @property
+    def assumptions(self) -> DisturbanceAssumptions | None:
+        """The declared disturbance constants, if any."""
+        return self._assumptions
+
+    @property
+    def residual(self) -> ResidualModel | None:
+        """The residual model read at every update (``None`` when there is none)."""
+        return self._residual
+
+    @property
+    def x_tilde(self) -> FloatArray:
+        """A copy of the prediction error ``x̃ = x̂ − x`` at the last update (0 in exact channels)."""
+        if self._t is None:
+            return np.zeros(self._n)
+        return np.array(self._x_tilde())
+
+    @property
+    def stats(self) -> ObserverStats:
+        """Counters of updates, instants, dropped/backwards samples, faults."""
+        return ObserverStats(
+            updates=self._n_updates,
+            instants=self._n_instants,
+            repeated=self._n_repeated,
+            backwards=self._n_backwards,
+            gaps=self._n_gaps,
+            faults=self._n_faults,
+            resets=self._n_resets,
+        )
+
+    @property
+    def nominal_bound(self) -> float:
+        """``γ(T)`` with the continuous-time lag ``2T`` (``inf`` without assumptions)."""
+        return math.inf if self._bcoef is None else self._bcoef.gamma(2.0 * self._T_s)
+
+    def bound_for_lag(self, lag_ns: int) -> float:
+        """``γ`` for an estimate whose oldest data is ``lag_ns`` old when it is last used."""
+        if self._bcoef is None:
+            return math.inf
+        g = self._gamma_cache.get(lag_ns)
+        if g is None:
+            g = self._bcoef.gamma(lag_ns * 1e-9)
+            if len(self._gamma_cache) >= _COEF_CACHE_MAX:
+                self._gamma_cache.clear()
+            self._gamma_cache[lag_ns] = g
+        return g
+
+    # ------------------------------------------------------------------ reset
+
+    def reset(self, t_ns: TimeNs, x: FloatArray, *, envs: Sequence[bool] | np.ndarray | None = None) -> None:
+        """Restart at ``t_ns`` from the measured state ``x`` with ``d̂ = 0``.
+
+        The estimation grid restarts at ``t_ns``; the bound is ``inf`` until a
+        full period ``T`` of data has been seen.
+
+        Args:
+            t_ns: Integer nanoseconds.
+            x: ``(n,)`` for one robot or ``(N, n)`` for a batch (this choice
+                holds until the next full reset).
+            envs: Optional ``(N,)`` booleans: restart only these environments of
+                a running batch (e.g. after a vector env's auto-reset). ``t_ns``
+                must then be the time of the last update and ``x`` the full
+                batch (only the selected rows are read).
+
+        Raises:
+            InvalidInputError: Non-integer time, wrong shape or non-finite ``x``
+                (in the selected rows).
+        """
+        t = _as_time(t_ns)
+        if envs is not None:
+            self._reset_envs(t, x, envs)
+            return
+        arr = self._as_state_array(x)
+        if not np.all(np.isfinite(arr)):
+            raise InvalidInputError("DisturbanceObserver.reset: x holds non-finite values")
+        self._restart(t, arr, pending=None)
+
+    def _as_state_array(self, x: Any) -> FloatArray:
+        try:
+            arr = np.array(x, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise InvalidInputError(f"DisturbanceObserver: x is not numeric: {x!r}") from err
+        if arr.ndim not in (1, 2) or arr.shape[-1] != self._n or arr.shape[0] < 1:
+            raise InvalidInputError(f"DisturbanceObserver: x must be ({self._n},) or (N, {self._n}), got {arr.shape}")
+        return arr
+
+    def _restart(self, t: int, arr: FloatArray, pending: np.ndarray | None) -> None:
+        """Full restart from ``arr`` (owned copy); ``pending`` rows (non-finite) restart on their next finite sample."""
+        m = self._m
+        self._single = arr.ndim == 1
+        N = 1 if self._single else arr.shape[0]
+        self._N = N
+        self._xshape = arr.shape
+        self._ushape = (m,) if self._single else (N, m)
+        self._shape_constants((self._n,) if self._single else (N, self._n))
+        if pending is not None:
+            self._rows(arr)[pending] = 0.0
+        F, G = self._terms(arr)
+        if np.shape(F) != arr.shape or np.shape(G) != (*arr.shape, m):
+            raise InvalidInputError(
+                f"DisturbanceObserver: model/residual returned f {np.shape(F)}, g {np.shape(G)} for x {arr.shape}"
+            )
+        self._x, self._F0, self._G0 = arr, F, G
+        self._xt = np.zeros(arr.shape)
+        self._dhat = np.zeros(arr.shape)
+        self._t = t
+        self._next = t + self._T_ns
+        self._right = t
+        self._w0 = t
+        self._reset_t = np.full(N, t, dtype=np.int64)
+        self._valid = np.zeros(N, dtype=bool)
+        self._any_valid = self._all_valid = False
+        self._pending = np.zeros(N, dtype=bool) if pending is None else pending.copy()
+        self._any_pending = bool(self._pending.any())
+        self._est_lag = 0
+        self._n_resets += 1
+        self._est = DisturbanceEstimate(t_ns=t, d_hat=self._dhat.copy(), bound=self._bound_out(0))
+
+    def _shape_constants(self, shape: tuple[int, ...]) -> None:
+        """Tile the per-channel constants to ``shape``: a same-shape product is ~3× faster than a
+        broadcast one for ``(N, n)`` arrays with small ``n``."""
+        if self._neg_K.shape == shape:
+            return
+        tiled = [v if v.shape == shape else np.ascontiguousarray(np.broadcast_to(v, shape)) for v in self._consts_base]
+        self._neg_K, self._neg_phi_T, self._half, self._half_neg_phi_T, self._hK, self._xt_of_dhat = tiled
+        self._coef.clear()
+        # Tiled coefficients are N·n floats each: keep fewer step lengths for a batch.
+        self._coef_max = _COEF_CACHE_MAX if len(shape) == 1 else 16
+
+    def _reset_envs(self, t: int, x: Any, envs: Any) -> None:
+        if self._t is None or self._single:
+            raise InvalidInputError("DisturbanceObserver.reset(envs=...): needs a running batch observer")
+        if t != self._t:
+            raise InvalidInputError(
+                f"DisturbanceObserver.reset(envs=...): t_ns={t} must equal the last update time {self._t}"
+            )
+        sel = np.asarray(envs)
+        if sel.shape != (self._N,) or sel.dtype != bool:
+            raise InvalidInputError(f"DisturbanceObserver.reset: envs must be {self._N} booleans, got {envs!r}")
+        arr = self._as_state_array(x)
+        if arr.shape != self._xshape:
+            raise InvalidInputError(f"DisturbanceObserver.reset: x must be {self._xshape}, got {arr.shape}")
+        if not np.all(np.isfinite(arr[sel])):
+            raise InvalidInputError("DisturbanceObserver.reset: x holds non-finite values in the selected envs")
+        if not sel.any():
+            return
+        x2 = self._x.copy()
+        x2[sel] = arr[sel]
+        self._x = x2
+        self._F0, self._G0 = self._terms(x2)
+        self._clear_rows(sel, t)
+        self._pending = self._pending & ~sel
+        self._any_pending = bool(self._pending.any())
+        self._n_resets += 1
+        self._est = DisturbanceEstimate(t_ns=t, d_hat=self._dhat.copy(), bound=self._bound_out(self._est_lag))
+
+    def _rows(self, a: FloatArray) -> FloatArray:
+        """``a`` viewed with a leading environment axis (a view: writes go through)."""
+        return a[None] if self._single else a
+
+    def _clear_rows(self, rows: np.ndarray, t: int) -> None:
+        xt, dhat = self._x_tilde().copy(), self._dhat.copy()
+        self._rows(xt)[rows] = 0.0
+        self._rows(dhat)[rows] = 0.0
+        self._xt, self._dhat = xt, dhat
+        self._reset_t = np.where(rows, t, self._reset_t)
+        self._valid = self._valid & ~rows
+        self._any_valid = bool(self._valid.any())
+        self._all_valid = False
+
+    # ------------------------------------------------------------------ update
+
+    def update(self, t_ns: TimeNs, x: FloatArray, u: FloatArray) -> DisturbanceEstimate:
+        """Take the state ``x`` measured at ``t_ns`` and the control ``u`` held since the last update.
+
+        Returns the estimate valid from ``t_ns`` until the next update. The
+        first call without a prior :meth:`reset` resets at ``(t_ns, x)``.
+        Non-finite ``x``/``u`` (or model output) never propagate: the affected
+        environments restart from their next finite sample and the estimate
+        carries ``fault`` with ``d̂ = 0``, ``bound = inf`` for them.
+
+        Raises:
+            InvalidInputError: Non-integer time, wrong shapes, or a timestamp
+                policy set to ``"raise"``.
+        """
+        t = t_ns if type(t_ns) is int else _as_time(t_ns)
+        tp = self._t
+        if tp is None:
+            return self._first(t, x)
+        dt = t - tp
+        if dt <= 0:
+            return self._bad_time(t, dt, x)
+        # Fast path for float64 arrays of the right shape: no conversion, no copy.
+        if type(x) is not np.ndarray or x.dtype is not _F64 or x.shape != self._xshape:
+            x = self._as_input(x, self._xshape, "x")
+        if type(u) is not np.ndarray or u.dtype is not _F64 or u.shape != self._ushape:
+            u = self._as_input(u, self._ushape, "u")
+        if dt > self._max_gap_ns:
+            return self._gap(t, dt, x)
+        bad_in = None
+        model = self._model
+        try:
+            F1 = model.f(x)
+            G1 = model.g(x)
+            res = self._residual
+            if res is not None:
+                F1 = F1 + res.delta_f(x)
+                G1 = G1 + res.delta_g(x)
+        except InvalidInputError:
+            bad_in = self._nonfinite_rows(x, u)
+            if not bad_in.any():
+                raise
+            x = np.where(bad_in[0] if self._single else bad_in[:, None], self._x, x)
+            F1, G1 = self._terms(x)
+        coef = self._coef.get(dt)
+        if coef is None:
+            coef = self._ep(dt)
+        # Interval disturbance seen through the model: d̄ = Δx/h − ½(F(x₀,u) + F(x₁,u)).
+        G = self._G0 + G1
+        Fs = self._F0 + F1 + (np.dot(G, u) if self._single else _batch_matvec(G, u))
+        dx = x - self._x
+        if self._ang:
+            if self._single:  # scalar fast path: most steps need no wrap
+                for i in self._ang:
+                    v = float(dx[i])
+                    if v > math.pi or v < -math.pi:
+                        dx[i] = v - _TWO_PI * math.floor(v / _TWO_PI + 0.5)
+            else:
+                self._wrap(dx)
+        # Advance x̃ through the estimation instants iT in (tp, t].
+        nxt = self._next
+        if t < nxt:
+            dbar = dx * coef[2] - Fs * self._half
+            xt = coef[0] * self._x_tilde() + coef[1] * (self._dhat - dbar)
+            dhat = None
+        else:
+            T = self._T_ns
+            k = (t - nxt) // T
+            tau = nxt + k * T  # last instant in (tp, t]; k + 1 instants in all
+            s = t - tau
+            if tau - T >= tp:  # a whole period inside this interval: dead-beat, x̃(τ) = −Φ(T)·d̄
+                w0 = tp
+                if s:
+                    dbar = dx * coef[2] - Fs * self._half
+                    xt = self._neg_phi_T * dbar
+                    dhat = self._neg_K * xt
+                else:
+                    # The fixed-rate case (T = update period): d̂ = e^{−aT}·d̄ in fused form; x̃ is
+                    # left implicit (None) and recovered from d̂ only if a later step needs it.
+                    dhat = dx * coef[4] - Fs * self._hK
+                    xt = None
+            else:
+                dbar = dx * coef[2] - Fs * self._half
+                c = self._ep(tau - tp)
+                xt = c[0] * self._x_tilde() + c[1] * (self._dhat - dbar)
+                w0 = self._right
+                dhat = self._neg_K * xt
+            if s:
+                c = self._ep(s)
+                xt = c[0] * xt + c[1] * (dhat - dbar)
+                right = tp
+            else:
+                right = t
+        bad = None
+        # A NaN anywhere reaches x̃ and d̂ alike (0·NaN is NaN in exact channels): one check suffices.
+        chk: FloatArray = xt if xt is not None else dhat  # type: ignore[assignment]
+        # (A batch sums with np.add.reduce, not a BLAS dot: a multi-threaded BLAS stalls on a busy machine.)
+        if bad_in is not None or not math.isfinite(chk.dot(chk) if self._single else np.add.reduce(chk, None)):
+            if xt is None:
+                xt = dhat * self._xt_of_dhat
+            bad = ~np.isfinite(self._rows(xt)).all(axis=1) | ~np.isfinite(self._rows(dhat)).all(axis=1)
+            if bad_in is not None:
+                bad |= bad_in
+            x, F1, G1, xt = (self._zeroed(v, bad) for v in (x, F1, G1, xt))
+            if dhat is not None:
+                dhat = self._zeroed(dhat, bad)
+            else:
+                self._dhat = self._zeroed(self._dhat, bad)
+        else:
+            x = x.copy()
+        # Commit.
+        self._n_updates += 1
+        self._x, self._F0, self._G0, self._xt, self._t = x, F1, G1, xt, t
+        if dhat is not None:
+            self._n_instants += k + 1
+            self._dhat = dhat
+            self._next = tau + T
+            self._right = right
+            self._w0 = w0
+            if not self._all_valid:
+                self._revalidate(tau)
+        if self._any_pending:
+            self._reinit_pending(t, bad)
+        if bad is not None:
+            self._pending = self._pending | bad
+            self._any_pending = True
+            self._valid = self._valid & ~bad
+            self._any_valid = bool(self._valid.any())
+            self._all_valid = False
+        lag = t - self._w0 + dt
+        self._est_lag = lag
+        if self._single and self._any_valid and self._bcoef is not None:
+            bound = self._gamma_cache.get(lag)
+            if bound is None:
+                bound = self.bound_for_lag(lag)
+        else:
+            bound = self._bound_out(lag)
+        est = DisturbanceEstimate(t, self._dhat.copy(), bound)
+        self._est = est
+        if bad is not None:
+            return self._report_fault(bad)
+        return est
+
+    # ------------------------------------------------------------------ helpers
+
+    def _terms(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``F = f̂ + Δf`` and ``G = ĝ + Δg`` at ``x``."""
+        model, res = self._model, self._residual
+        f = model.f(x)
+        g = model.g(x)
+        if res is not None:
+            f = f + res.delta_f(x)
+            g = g + res.delta_g(x)
+        return f, g
+
+    def _ep(self, s_ns: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """``(e^{−a s}, Φ(s), 1/s, −Φ(T)/s, K·Φ(T)/s)`` per channel for a step of ``s_ns``, cached."""
+        c = self._coef.get(s_ns)
+        if c is None:
+            e = -self._a * (s_ns * 1e-9)
+            inv = np.full(self._n, 1e9 / s_ns)
+            neg_K, neg_phi_T = self._consts_base[0], self._consts_base[1]
+            c = (np.exp(e), -np.expm1(e) / self._a, inv, neg_phi_T * inv, neg_K * neg_phi_T * inv)
+            shape = self._neg_K.shape
+            if shape != c[0].shape:
+                c = tuple(np.ascontiguousarray(np.broadcast_to(v, shape)) for v in c)  # type: ignore[assignment]
+            if len(self._coef) >= self._coef_max:
+                self._coef.clear()
+            self._coef[s_ns] = c
+        return c
+
+    def _x_tilde(self) -> FloatArray:
+        """``x̃``, materialised from ``d̂`` after a fused fixed-rate step (exact channels: 0, never observed)."""
+        xt = self._xt
+        if xt is None:
+            xt = self._xt = self._dhat * self._xt_of_dhat
+        return xt
+
+    def _wrap(self, dx: FloatArray) -> None:
+        """Wrap the angle entries of a state difference to [−π, π] in place."""
+        if self._single:
+            for i in self._ang:
+                v = float(dx[i])
+                if v > math.pi or v < -math.pi:
+                    dx[i] = v - _TWO_PI * math.floor(v / _TWO_PI + 0.5)
+        else:
+            for i in self._ang:
+                col = dx[:, i]
+                col -= _TWO_PI * np.rint(col / _TWO_PI)
+
+    def _as_input(self, v: Any, shape: tuple[int, ...], what: str) -> FloatArray:
+        try:
+            arr = np.asarray(v, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise InvalidInputError(f"DisturbanceObserver: {what} is not numeric: {v!r}") from err
+        if arr.shape != shape:
+            raise InvalidInputError(f"DisturbanceObserver: {what} must have shape {shape}, got {arr.shape}")
+        return arr
+
+    def _nonfinite_rows(self, x: FloatArray, u: FloatArray) -> np.ndarray:
+        return ~(np.isfinite(self._rows(x)).all(axis=1) & np.isfinite(self._rows(u)).all(axis=1))
+
+    def _zeroed(self, a: FloatArray, rows: np.ndarray) -> FloatArray:
+        out = np.array(a, dtype=np.float64)
+        self._rows(out)[rows] = 0.0
+        return out
+
+    def _bound_out(self, lag_ns: int) -> float | FloatArray:
+        if self._bcoef is None or not self._any_valid:
+            return math.inf if self._single else np.full(self._N, math.inf)
+        g = self._gamma_cache.get(lag_ns)
+        if g is None:
+            g = self.bound_for_lag(lag_ns)
+        if self._single:
+            return g
+        return np.full(self._N, g) if self._all_valid else np.where(self._valid, g, math.inf)
+
+    def _revalidate(self, tau: int) -> None:
+        valid = (tau - self._T_ns >= self._reset_t) & ~self._pending
+        self._valid = valid
+        self._any_valid = bool(valid.any())
+        self._all_valid = bool(valid.all())
+
+    def _reinit_pending(self, t: int, bad: np.ndarray | None) -> None:
+        """Rows that faulted earlier and now got a finite sample restart at ``t`` from it."""
+        rows = self._pending if bad is None else self._pending & ~bad
+        if not rows.any():
+            return
+        self._clear_rows(rows, t)
+        self._pending = self._pending & ~rows
+        self._any_pending = bool(self._pending.any())
+
+    def _report_fault(self, bad: np.ndarray) -> DisturbanceEstimate:
+        self._n_faults += 1
+        if self._single:
+            reason = "non-finite input; observer restarts from the next finite sample"
+        else:
+            reason = (
+                f"non-finite input in env(s) {np.flatnonzero(bad).tolist()}; they restart from their next finite sample"
+            )
+        est = DisturbanceEstimate(self._est.t_ns, self._est.d_hat, self._est.bound, fault=reason)
+        self._est = est
+        return est
+
+    def _first(self, t: int, x: Any) -> DisturbanceEstimate:
+        arr = self._as_state_array(x)
+        bad = ~np.isfinite(arr.reshape(-1, self._n)).all(axis=1)
+        self._restart(t, arr, pending=bad if bad.any() else None)
+        return self._report_fault(bad) if bad.any() else self._est
+
+    def _bad_time(self, t: int, dt: int, x: Any) -> DisturbanceEstimate:
+        if dt == 0:
+            self._n_repeated += 1
+            if self._on_repeat == "raise":
+                raise InvalidInputError(f"DisturbanceObserver: repeated timestamp {t} ns")
+            return self._est
+        self._n_backwards += 1
+        if self._on_backwards == "raise":
+            raise InvalidInputError(f"DisturbanceObserver: timestamp went backwards from {self._t} to {t} ns")
+        return self._restart_with_fault(t, x, f"timestamp went backwards by {-dt} ns; observer restarted")
+
+    def _gap(self, t: int, dt: int, x: FloatArray) -> DisturbanceEstimate:
+        self._n_gaps += 1
+        return self._restart_with_fault(t, x, f"gap of {dt * 1e-9:.6g} s exceeds max_gap_s; observer restarted")
+
+    def _restart_with_fault(self, t: int, x: Any, reason: str) -> DisturbanceEstimate:
+        arr = self._as_state_array(x)
+        if arr.shape != self._xshape:
+            raise InvalidInputError(f"DisturbanceObserver: x must have shape {self._xshape}, got {arr.shape}")
+        bad = ~np.isfinite(arr.reshape(-1, self._n)).all(axis=1)
+        self._restart(t, arr, pending=bad if bad.any() else None)
+        self._n_faults += 1
+        est = DisturbanceEstimate(t, self._est.d_hat, self._est.bound, fault=reason)
+        self._est = est
+        return est
+
+
+def _batch_matvec(G: FloatArray, u: FloatArray) -> FloatArray:
+    """``G[k] @ u[k]`` for every ``k``: column sums beat batched ``matmul`` for small ``m``."""
+    out = G[:, :, 0] * u[:, 0:1]
+    for j in range(1, G.shape[2]):
+        out += G[:, :, j] * u[:, j : j + 1]
+    return out

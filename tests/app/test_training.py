@@ -1,0 +1,187 @@
+"""Algorithm 1 on the toy env: the loop's contract, determinism and exact resume."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from resdob.app.methods import METHOD_NAMES, method_spec
+from resdob.app.training import (
+    CHECKPOINT,
+    CONFIG_FILE,
+    CURVE_FILE,
+    METRICS_FILE,
+    EpochMetrics,
+    TrainConfig,
+    Trainer,
+    env_id,
+    load_checkpoint,
+    load_config,
+    train,
+)
+from resdob.core import InvalidInputError
+from tests.learning.toy_env import one_thread, tiny_config, toy_env, toy_layer
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    one_thread()
+
+
+def _metric_rows(path: Path) -> list[dict[str, str]]:
+    with path.open() as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        r.pop("wall_s")
+    return rows
+
+
+def test_env_ids_and_config_validation():
+    assert env_id("point", "goal1") == "resdob/PointGoal1-v0"
+    assert env_id("car", "push2") == "resdob/CarPush2-v0"
+    assert env_id("f110", "arena") == "resdob/F110Arena-v0"
+    with pytest.raises(InvalidInputError):
+        env_id("point", "arena")
+    with pytest.raises(InvalidInputError):
+        TrainConfig(steps=0)
+    with pytest.raises(InvalidInputError):
+        method_spec("sac")
+    cfg = TrainConfig()
+    assert (cfg.robot, cfg.task, cfg.method, cfg.disturbance) == ("point", "goal1", "res-dob-cbf", "paper")
+    assert cfg.ppo.lagrange.cost_limit == 25.0
+
+
+def test_method_presets_switch_the_right_parts():
+    got = {n: (method_spec(n).filter, method_spec(n).observer, method_spec(n).residual) for n in METHOD_NAMES}
+    assert got == {
+        "ppo-lag": (False, False, False),
+        "cbf": (True, False, False),
+        "dob-cbf": (True, True, False),
+        "res-cbf": (True, False, True),
+        "res-dob-cbf": (True, True, True),
+    }
+
+
+def test_filtered_action_is_executed_and_stored(monkeypatch):
+    cfg = tiny_config("res-cbf", steps=80)
+    tr = Trainer(cfg, env_factory=toy_env, layer_factory=toy_layer)
+    executed: list[np.ndarray] = []
+    orig = tr.pool.step
+
+    def spy(u):
+        executed.append(np.asarray(u).copy())
+        return orig(u)
+
+    tr.pool.step = spy
+    stored_logp = {}
+    orig_add = tr.buffer.add
+
+    def add_spy(obs, act, logp, *rest, **kw):
+        stored_logp.setdefault("acts", []).append(np.asarray(act).copy())
+        stored_logp.setdefault("logp", []).append(np.asarray(logp).copy())
+        return orig_add(obs, act, logp, *rest, **kw)
+
+    tr.buffer.add = add_spy
+    m = tr.run_epoch()
+    assert m.interventions > 0, "the toy filter should intervene at least once"
+    acts = np.concatenate(stored_logp["acts"])
+    ex = np.concatenate(executed)
+    # every executed (filtered) action is the stored action mapped to controls
+    np.testing.assert_allclose(tr.amap.to_control(acts), ex, atol=1e-12)
+    braked = ex[:, 0] == 0.0
+    assert braked.any()
+    np.testing.assert_allclose(acts[braked, 0], 0.0, atol=1e-12)  # to_policy(0) = 0 for the [-1, 1] box
+
+
+def test_seeded_runs_repeat_exactly(tmp_path):
+    cfg = tiny_config("res-cbf")
+    a = train(cfg, tmp_path / "a", env_factory=toy_env, layer_factory=toy_layer)
+    b = train(cfg, tmp_path / "b", env_factory=toy_env, layer_factory=toy_layer)
+    assert _metric_rows(tmp_path / "a" / METRICS_FILE) == _metric_rows(tmp_path / "b" / METRICS_FILE)
+    sa, sb = load_checkpoint(tmp_path / "a" / CHECKPOINT), load_checkpoint(tmp_path / "b" / CHECKPOINT)
+    for k, v in sa["agent"]["policy"].items():
+        assert torch.equal(v, sb["agent"]["policy"][k])
+    assert len(a.metrics) == len(b.metrics) == cfg.epochs
+    c = train(tiny_config("res-cbf", seed=8), tmp_path / "c", env_factory=toy_env, layer_factory=toy_layer)
+    assert [m.episode_return for m in c.metrics] != [m.episode_return for m in a.metrics]
+
+
+@pytest.mark.parametrize("method", ["ppo-lag", "res-cbf"])
+def test_resume_equals_uninterrupted(tmp_path, method):
+    cfg = tiny_config(method)
+    train(cfg, tmp_path / "full", env_factory=toy_env, layer_factory=toy_layer)
+    part = train(cfg, tmp_path / "part", env_factory=toy_env, layer_factory=toy_layer, stop_after_epochs=2)
+    assert part.epochs_done == 2
+    resumed_cfg = load_config(tmp_path / "part")
+    assert resumed_cfg == cfg
+    train(resumed_cfg, tmp_path / "part", resume=True, env_factory=toy_env, layer_factory=toy_layer)
+    assert _metric_rows(tmp_path / "full" / METRICS_FILE) == _metric_rows(tmp_path / "part" / METRICS_FILE)
+    sf, sp = load_checkpoint(tmp_path / "full" / CHECKPOINT), load_checkpoint(tmp_path / "part" / CHECKPOINT)
+    for part_name in ("policy", "critic_r", "critic_c"):
+        for k, v in sf["agent"][part_name].items():
+            assert torch.equal(v, sp["agent"][part_name][k]), (part_name, k)
+    if method == "res-cbf":
+        for wf, wp in zip(sf["residual"]["W"], sp["residual"]["W"]):
+            np.testing.assert_array_equal(wf, wp)
+        assert sf["residual"]["updates"] == sp["residual"]["updates"] > 0
+
+
+def test_interrupt_saves_boundary_checkpoint_and_resume_is_exact(tmp_path, monkeypatch):
+    cfg = tiny_config("res-cbf")
+    train(cfg, tmp_path / "full", env_factory=toy_env, layer_factory=toy_layer)
+    calls = {"n": 0}
+    orig = Trainer.run_epoch
+
+    def flaky(self, on_steps=None):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            # simulate Ctrl-C in the middle of epoch 3, after some of its steps ran
+            self.pool.step(np.zeros((2, 2)))
+            raise KeyboardInterrupt
+        return orig(self, on_steps)
+
+    monkeypatch.setattr(Trainer, "run_epoch", flaky)
+    res = train(cfg, tmp_path / "int", env_factory=toy_env, layer_factory=toy_layer)
+    assert res.interrupted and res.epochs_done == 2
+    assert load_checkpoint(tmp_path / "int" / CHECKPOINT)["epoch"] == 2
+    monkeypatch.setattr(Trainer, "run_epoch", orig)
+    train(cfg, tmp_path / "int", resume=True, env_factory=toy_env, layer_factory=toy_layer)
+    assert _metric_rows(tmp_path / "full" / METRICS_FILE) == _metric_rows(tmp_path / "int" / METRICS_FILE)
+
+
+def test_run_directory_contents(tmp_path):
+    cfg = tiny_config("cbf")
+    train(cfg, tmp_path, env_factory=toy_env, layer_factory=toy_layer)
+    for name in (CONFIG_FILE, METRICS_FILE, CHECKPOINT, CURVE_FILE, "epoch_00002.pt", "epoch_00004.pt"):
+        assert (tmp_path / name).exists(), name
+    assert (tmp_path / CURVE_FILE).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with (tmp_path / METRICS_FILE).open() as fh:
+        header = next(csv.reader(fh))
+    assert header == EpochMetrics.columns()
+    for col in (
+        "steps",
+        "episode_return",
+        "episode_cost",
+        "cost_rate",
+        "interventions",
+        "infeasible",
+        "multiplier",
+        "dob_error",
+    ):
+        assert col in header
+    assert load_config(tmp_path) == cfg
+
+
+def test_env_workers_do_not_change_results(tmp_path):
+    """Envs stepped in two worker processes give the same run as in-process (real PointGoal1)."""
+    cfg = TrainConfig(
+        method="res-dob-cbf", steps=2 * 3 * 30, num_envs=3, epoch_steps=30, episode_length=30, seed=2,
+        ppo=tiny_config().ppo, residual=tiny_config().residual,
+    )  # fmt: skip
+    train(cfg, tmp_path / "inproc", workers=0)
+    train(cfg, tmp_path / "workers", workers=2)
+    assert _metric_rows(tmp_path / "inproc" / METRICS_FILE) == _metric_rows(tmp_path / "workers" / METRICS_FILE)

@@ -1,0 +1,164 @@
+"""Shared fixtures for the HIL tests: unique virtual channels, test doubles, a lock-step rig."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from resdob.core import (
+    Circle,
+    DisturbanceEstimate,
+    FilterResult,
+    FloatArray,
+    HalfPlane,
+    ManualClock,
+    SafetyContext,
+    TimeNs,
+)
+from resdob.dynamics import F110Nominal, F110Plant
+from resdob.hil.emulator import CarEmulator, EmulatorConfig, FaultPlan
+from resdob.hil.harness import Harness, HarnessConfig, Method
+from resdob.hil.log import McapRecorder
+from resdob.hil.task import CommutePolicy, CommuteTask
+from resdob.hil.transport import CanBusTransport
+from resdob.sim import arena
+
+_counter = itertools.count()
+
+
+@pytest.fixture
+def channel() -> str:
+    """A virtual-bus channel name no other test (or xdist worker) uses."""
+    return f"resdob-test-{os.getpid()}-{next(_counter)}-{time.monotonic_ns()}"
+
+
+@dataclass
+class StubObserver:
+    """Observer double: d̂ = 0, bound = 1; records what it was fed."""
+
+    n: int = 6
+    calls: list[tuple[TimeNs, FloatArray, FloatArray]] = field(default_factory=list)
+    resets: int = 0
+    _est: DisturbanceEstimate = field(default_factory=lambda: DisturbanceEstimate(0, np.zeros(6), math.inf))
+
+    def reset(self, t_ns: TimeNs, x: FloatArray) -> None:
+        self.resets += 1
+        self._est = DisturbanceEstimate(t_ns, np.zeros(self.n), math.inf)
+
+    def update(self, t_ns: TimeNs, x: FloatArray, u: FloatArray) -> DisturbanceEstimate:
+        assert np.all(np.isfinite(x)) and np.all(np.isfinite(u)), "harness fed non-finite data to the observer"
+        self.calls.append((t_ns, np.array(x), np.array(u)))
+        self._est = DisturbanceEstimate(t_ns, np.zeros(self.n), 1.0)
+        return self._est
+
+    @property
+    def estimate(self) -> DisturbanceEstimate:
+        return self._est
+
+
+@dataclass
+class ClipFilter:
+    """Filter double: clips to the bounds and reports distance barriers; records its inputs."""
+
+    model: F110Nominal
+    robot_radius: float = 0.2
+    seen: list[FloatArray] = field(default_factory=list)
+    explode_at: int = -1
+
+    def filter(self, x: FloatArray, u_nominal: FloatArray, context: SafetyContext) -> FilterResult:
+        self.seen.append(np.array(x))
+        if len(self.seen) - 1 == self.explode_at:
+            raise RuntimeError("solver crashed")
+        b = self.model.control_bounds
+        h = []
+        for s in context.specs:
+            if isinstance(s, Circle):
+                h.append(math.hypot(x[0] - s.center[0], x[1] - s.center[1]) - s.radius - self.robot_radius)
+            elif isinstance(s, HalfPlane):
+                h.append(s.normal[0] * x[0] + s.normal[1] * x[1] - s.offset - self.robot_radius)
+        bad = not (np.all(np.isfinite(x)) and np.all(np.isfinite(u_nominal)))
+        u = np.zeros(2) if bad else b.clip(np.asarray(u_nominal, float))
+        return FilterResult(
+            u=u,
+            u_nominal=np.asarray(u_nominal, float),
+            feasible=not bad,
+            slack=0.0,
+            active=(),
+            barriers=np.asarray(h),
+            iterations=0,
+            solve_time_s=0.0,
+            solver="clip",
+            fallback="non-finite input" if bad else None,
+        )
+
+
+@dataclass
+class Rig:
+    """A harness and an emulator back to back on one virtual channel and one ManualClock."""
+
+    clock: ManualClock
+    harness: Harness
+    emulator: CarEmulator
+    observer: StubObserver
+    flt: ClipFilter
+    task: CommuteTask
+    host_bus: CanBusTransport
+    car_bus: CanBusTransport
+
+    def run(self, seconds: float) -> list:
+        from resdob.hil.harness import run_lockstep
+
+        outs: list = []
+        run_lockstep(self.harness, self.emulator, self.clock, int(seconds * 1e9), on_step=outs.append)
+        return outs
+
+
+def make_rig(
+    channel: str,
+    *,
+    faults: FaultPlan | None = None,
+    config: HarnessConfig | None = None,
+    recorder: McapRecorder | None = None,
+    x0: tuple[float, ...] = (-1.5, 0.0, -math.pi / 2, 0.0, 0.0, 0.0),
+) -> Rig:
+    clock = ManualClock(0)
+    host = CanBusTransport("virtual", channel, clock=clock)
+    car = CanBusTransport("virtual", channel, clock=clock)
+    model = F110Nominal(steer_max=0.26)
+    task = CommuteTask()
+    obs = StubObserver()
+    flt = ClipFilter(model)
+    method = Method(
+        policy=CommutePolicy(),
+        model=model,
+        specs=arena.SPECS,
+        observer=obs,
+        safety_filter=flt,
+        observation=task.observation,
+        name="doubles",
+    )
+    harness = Harness(host, method, clock, config or HarnessConfig(), recorder=recorder, task=task)
+    emu = CarEmulator(car, F110Plant(), clock, EmulatorConfig(x0=x0), faults)
+    return Rig(clock, harness, emu, obs, flt, task, host, car)
+
+
+@pytest.fixture
+def rig_factory(channel: str) -> Iterator:
+    rigs: list[Rig] = []
+
+    def factory(**kwargs) -> Rig:
+        rig = make_rig(f"{channel}-{len(rigs)}", **kwargs)
+        rigs.append(rig)
+        return rig
+
+    yield factory
+    for r in rigs:
+        r.host_bus.close()
+        r.car_bus.close()

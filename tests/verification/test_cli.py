@@ -1,0 +1,47 @@
+"""``resdob verify``: the report it writes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from resdob.app.cli import main
+
+
+def test_verify_dob_bound_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["verify", "dob-bound", "--robot", "point", "--no-sweep", "--out", str(tmp_path), "--json"])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["passed"] and summary["command"] == "verify"
+    rep = json.loads((tmp_path / "report.json").read_text())
+    names = [c["name"] for c in rep["checks"]]
+    assert names == ["point observer", "point plant: declared class vs measured"]
+    check = rep["checks"][0]
+    assert check["check"] == "dob-bound" and check["passed"]
+    for key in ("assumptions", "result", "solver", "certificate_degree", "time_s", "details"):
+        assert key in check
+    rows = check["details"]["table"]
+    assert {"worst ‖e‖", "γ(T)", "ratio"} <= set(rows[0])
+    assert all(0 < r["ratio"] <= 1 for r in rows)
+    md = (tmp_path / "report.md").read_text()
+    assert "| check | name |" in md and "γ(T)" in md
+
+
+def test_verify_rejects_bad_arguments() -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["verify", "everything"])
+    assert exc.value.code == 2
+    assert main(["verify", "invariance", "--robot", "car", "--examples", "0", "--out", "/tmp/x"]) == 2
+
+
+def test_verify_invariance_saves_and_replays_a_case(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["verify", "invariance", "--robot", "car", "--examples", "3", "--out", str(tmp_path), "--json"])
+    assert code == 0
+    cases = sorted((tmp_path / "cases").glob("*.json"))
+    assert cases, "the nominal-filter exit must be saved as a case"
+    capsys.readouterr()
+    assert main(["verify", "invariance", "--replay", str(cases[0]), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["exited"] and summary["robot"] == "car"

@@ -1,0 +1,807 @@
+"""CBF validity under input bounds, certified by sum-of-squares programming.
+
+Claim certified for a :class:`CbfScenario`: on a declared boundary-layer
+region ``R`` of the safe set (``0 ≤ h ≤ ε``, ``ψ₁ ≥ 0``, a speed range, any
+heading, any estimate ``d̂`` in a ball, any obstacle velocity up to a bound)
+there is an admissible ``u ∈ [u_lo, u_hi]`` satisfying the project filter's
+robust HOCBF row
+
+    ``a(x)·u + c(x, d̂) − ‖∂ψ₁/∂x‖·γ ≥ 0``,
+
+``a = ∂ψ₁/∂x·ĝ``, ``c = ∂ψ₁/∂x·(f̂ + d̂) + ∂ψ₁/∂t + α₂ψ₁`` (``ψ₁`` from
+:class:`resdob.safety.SymbolicHOCBF`, ``d̂`` in the chain as the filter does),
+so the QP is feasible without slack on ``R``.
+
+Certificate (``method="controller"``): a polynomial control law ``u(z)`` and
+Positivstellensatz multipliers such that, with ``R`` written as polynomial
+inequalities ``g_i ≥ 0`` and equalities ``e_j = 0`` (``c² + s² = 1`` for the
+heading, ``σ² = q`` for each square root),
+
+    ``p(z) − ε₀ − Σ σ_i g_i − Σ λ_j e_j`` is SOS, with every ``σ_i`` SOS,
+
+for ``p`` = the condition (times a positive monomial denominator) and for each
+box side ``u_hi − u_j(z)``, ``u_j(z) − u_lo``. ``method="vertex"`` instead
+certifies ``max_{u ∈ box} a·u − b ≥ ε₀`` directly, one certificate per sign
+pattern of ``a``. Norms are bounded by AM-GM, ``‖w‖ ≤ (‖w‖² + κ²)/(2κ)``
+(sound for any κ > 0), and ``d̂`` rows that do not reach ``ψ₁`` are eliminated
+by their closed-form worst case.
+
+Before the solve, sampled states of ``R`` (a quarter of them on its faces)
+are checked pointwise with the filter's own rows (``CBFFilter.constraints``):
+a state where no admissible ``u`` exists is a counterexample and the claim is
+reported uncertified. After a solve, the solution is re-checked the same way,
+so a solver "success" on a numerically invalid certificate is caught.
+
+Symmetry: the chain is evaluated on symbolic states, then the robot is placed
+on the ``−X`` axis of a circle at the origin (the wall is ``y = 0``, normal
+``+Y``): circles and walls are invariant under rigid motions of the world that
+also rotate the heading (and the position rows of ``d̂``), and the control
+bounds do not depend on position. The sampled re-checks apply random rigid
+motions, so the assumption is tested against the filter itself.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from resdob.core import ControlAffineModel, InvalidInputError, option
+from resdob.verification.polynomial import Polynomializer, common_denominator, const_poly, var_poly
+
+Geometry = Literal["circle", "moving_circle", "wall"]
+
+
+@dataclass(frozen=True)
+class SosConfig:
+    """SOS program settings."""
+
+    method: str = option(
+        "controller", help="vertex: max over the box per sign pattern of a; controller: polynomial u(z)"
+    )
+    controller_degree: int = option(1, help="degree of the polynomial control law u(z) (method=controller)")
+    multiplier_degree: int = option(4, help="degree cap of the SOS multipliers σ_i of the region's inequalities")
+    solver: str = option("clarabel", help="SDP solver: clarabel, scs or csdp (Mosek is not available)")
+    extra_degree: int = option(0, help="raise the Positivstellensatz degree by this (even) amount")
+    cone: str = option("sos", help="sos (SDP), sdsos (SOCP, cheaper, more conservative) or dsos (LP)")
+    strict_margin: float = option(1e-4, help="ε₀: the condition must hold with this margin (numerical safety)")
+    samples: int = option(4000, help="states of R re-checked with float arithmetic after a solve")
+    seed: int = option(0, help="seed of the sampled re-check")
+
+    def __post_init__(self) -> None:
+        if self.controller_degree < 0 or self.multiplier_degree < 0 or self.multiplier_degree % 2:
+            raise InvalidInputError("SosConfig: controller_degree ≥ 0 and an even multiplier_degree ≥ 0")
+        if self.extra_degree < 0 or self.extra_degree % 2:
+            raise InvalidInputError("SosConfig: extra_degree must be even and ≥ 0")
+        if self.cone not in ("sos", "sdsos", "dsos"):
+            raise InvalidInputError(f"SosConfig: unknown cone {self.cone!r}")
+        if self.method not in ("vertex", "controller"):
+            raise InvalidInputError(f"SosConfig: unknown method {self.method!r}")
+        if self.solver not in ("clarabel", "scs", "csdp"):
+            raise InvalidInputError(f"SosConfig: unknown solver {self.solver!r}")
+        if self.strict_margin < 0 or self.samples < 0:
+            raise InvalidInputError("SosConfig: strict_margin ≥ 0 and samples ≥ 0")
+
+
+BarrierFn = Callable[[np.ndarray], Any]
+"""``h(x)`` for a state array (float or symbolic); the obstacle is fixed by the scenario."""
+
+
+@dataclass(frozen=True)
+class CbfScenario:
+    """One CBF-validity claim about the project's filter on a nominal model.
+
+    Attributes:
+        name: Label for the report.
+        model: The nominal model (scalar-generic ``f``/``g``), layout ``[x, y, θ, v_x, …]``.
+        geometry: ``circle`` (static disc), ``moving_circle`` (disc moving at any
+            constant velocity up to ``obstacle_speed``) or ``wall`` (half-plane).
+        robot_radius: ``r_p`` (m), as given to the filter.
+        obstacle_radius: Disc radius (m), circles only.
+        layer: ``ε``: the region is ``0 ≤ h ≤ ε`` (m).
+        speed_range: ``(v_lo, v_hi)`` of ``v_x`` on the region (m/s).
+        alphas: HOCBF class-K gains ``(α₁, α₂)`` (1/s), as given to the filter.
+        gamma: DOB error bound ``γ`` the filter subtracts (``‖∂ψ₁/∂x‖·γ``).
+        d_hat_bound: ``θ̂``: the estimate ranges over ``‖d̂‖ ≤ θ̂`` …
+        d_hat_channels: … in these state rows (the others are 0).
+        obstacle_speed: Bound on the obstacle's speed (moving circle), m/s.
+        psi_layer: When set, the region also has ``ψ₁ ≤ psi_layer``.
+        radial_motion: Moving circle only: the obstacle moves along the line of
+            centres (towards or away from the robot) instead of in any direction.
+    """
+
+    name: str
+    model: ControlAffineModel
+    geometry: Geometry
+    robot_radius: float
+    layer: float
+    speed_range: tuple[float, float]
+    alphas: tuple[float, float]
+    gamma: float
+    d_hat_bound: float = 0.0
+    d_hat_channels: tuple[int, ...] = (2, 3)
+    obstacle_radius: float = 0.0
+    obstacle_speed: float = 0.0
+    psi_layer: float | None = None
+    radial_motion: bool = False
+
+    def __post_init__(self) -> None:
+        lo, hi = self.speed_range
+        vals = (self.robot_radius, self.layer, *self.alphas, self.gamma, self.d_hat_bound, lo, hi, self.obstacle_speed)
+        if not all(math.isfinite(v) for v in vals) or self.layer <= 0 or lo > hi:
+            raise InvalidInputError(f"CbfScenario {self.name}: invalid numbers")
+        if len(self.alphas) != 2 or min(self.alphas) <= 0 or self.gamma < 0 or self.d_hat_bound < 0:
+            raise InvalidInputError(f"CbfScenario {self.name}: need two α > 0, γ ≥ 0, θ̂ ≥ 0")
+        if self.geometry not in ("circle", "moving_circle", "wall"):
+            raise InvalidInputError(f"CbfScenario {self.name}: unknown geometry {self.geometry!r}")
+        if self.geometry != "wall" and not (self.obstacle_radius > 0):
+            raise InvalidInputError(f"CbfScenario {self.name}: circles need obstacle_radius > 0")
+        if self.robot_radius < 0 or self.obstacle_speed < 0:
+            raise InvalidInputError(f"CbfScenario {self.name}: robot_radius and obstacle_speed must be ≥ 0")
+        n = self.model.state_dim
+        if any(not 0 <= i < n for i in self.d_hat_channels):
+            raise InvalidInputError(f"CbfScenario {self.name}: d_hat_channels outside the state")
+
+    @property
+    def clearance(self) -> float:
+        """Centre distance (circle) or wall distance at which ``h = 0``."""
+        return self.robot_radius + (self.obstacle_radius if self.geometry != "wall" else 0.0)
+
+    def make_filter(self) -> Any:
+        """The project's filter as the checks use it: DOB-CBF preset, no residual, these gains."""
+        from resdob.safety import CBFFilter, method_preset
+
+        cfg = method_preset("dob-cbf", alphas=tuple(self.alphas))
+        return CBFFilter(self.model, robot_radius=self.robot_radius, robust=True, config=cfg)
+
+
+@dataclass(frozen=True)
+class SosResult:
+    """Outcome of one CBF-validity check."""
+
+    name: str
+    certified: bool
+    status: str
+    solver: str
+    controller_degree: int
+    multiplier_degree: int
+    solve_time_s: float
+    build_time_s: float
+    indeterminates: tuple[str, ...]
+    assumptions: tuple[str, ...]
+    samples_checked: int
+    samples_violated: int
+    min_sampled_margin: float
+    controller: tuple[str, ...] = field(default=())
+    psatz_degree: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return {
+            "name": self.name,
+            "certified": self.certified,
+            "status": self.status,
+            "solver": self.solver,
+            "certificate_degree": {
+                "controller": self.controller_degree,
+                "multipliers": self.multiplier_degree,
+                "psatz": self.psatz_degree,
+            },
+            "solve_time_s": self.solve_time_s,
+            "build_time_s": self.build_time_s,
+            "indeterminates": list(self.indeterminates),
+            "assumptions": list(self.assumptions),
+            "samples_checked": self.samples_checked,
+            "samples_violated": self.samples_violated,
+            "min_sampled_margin": self.min_sampled_margin,
+            "controller": list(self.controller),
+        }
+
+
+# ---------------------------------------------------------------------------
+# symbolic HOCBF terms
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class HocbfTerms:
+    """Symbolic terms of one robust HOCBF constraint ``a·u + b₀ + w·d̂ − ‖w‖γ ≥ 0``."""
+
+    h: Any
+    psi1: Any
+    a: np.ndarray
+    b0: Any
+    w: np.ndarray
+
+
+def as_expr(e: Any) -> Any:
+    """Any scalar (float, Variable, Expression, 0-d array) as a Drake ``Expression``."""
+    import pydrake.symbolic as sym
+
+    if isinstance(e, np.ndarray):
+        e = e.reshape(()).item()
+    if isinstance(e, sym.Expression):
+        return e
+    if isinstance(e, sym.Variable):
+        return sym.Expression(e)
+    return sym.Expression(float(e))
+
+
+def _jac(expr: Any, xs: np.ndarray) -> np.ndarray:
+    e = as_expr(expr)
+    return np.array([e.Differentiate(v) for v in xs], dtype=object)
+
+
+def hocbf_terms(
+    model: ControlAffineModel,
+    barrier: BarrierFn,
+    xs: np.ndarray,
+    *,
+    lambda1: float,
+    lambda2: float,
+    drift_offset: np.ndarray | None = None,
+    margin_gradient: str = "psi",
+) -> HocbfTerms:
+    """Relative-degree-2 HOCBF terms of ``barrier`` on ``model``, symbolically.
+
+    ``drift_offset`` is added to ``f`` (``−v_O`` on the position rows for a moving
+    obstacle, whose relative position then evolves as ``ṗ − v_O``).
+    """
+
+    f = np.asarray(model.f(xs), dtype=object)
+    g = np.asarray(model.g(xs), dtype=object)
+    if drift_offset is not None:
+        f = f + drift_offset
+    h = as_expr(barrier(xs))
+    dh = _jac(h, xs)
+    lgh = dh @ g
+    rng = np.random.default_rng(0)
+    for j, e in enumerate(lgh):
+        e = as_expr(e)
+        probe = [
+            e.Evaluate(
+                {v: float(val) for v, val in zip(e.GetVariables(), rng.uniform(0.3, 1.7, len(e.GetVariables())))}
+            )
+            for _ in range(5)
+        ]
+        if not np.allclose(probe, 0.0, atol=1e-12):
+            raise InvalidInputError(f"hocbf_terms: L_g h[{j}] = {e} ≠ 0: the barrier is not relative degree 2")
+    lfh = dh @ f
+    psi1 = lfh + lambda1 * h
+    dpsi = _jac(psi1, xs)
+    a = dpsi @ g
+    b0 = dpsi @ f + lambda2 * psi1
+    w = dpsi if margin_gradient == "psi" else _jac(lfh, xs)
+    return HocbfTerms(h=h, psi1=psi1, a=a, b0=b0, w=w)
+
+
+# ---------------------------------------------------------------------------
+# the certificate program
+# ---------------------------------------------------------------------------
+
+
+def _normalised(p: Any) -> Any:
+    """``p`` scaled so its largest coefficient has magnitude 1 (same sign, better conditioning)."""
+    coefs = [abs(float(c.Evaluate())) for c in p.monomial_to_coefficient_map().values() if c.GetVariables().size() == 0]
+    big = max(coefs, default=0.0)
+    return p * const_poly(1.0 / big) if big > 0 else p
+
+
+def _make_solver(name: str) -> Any:
+    from pydrake.solvers import ClarabelSolver, CsdpSolver, ScsSolver
+
+    return {"clarabel": ClarabelSolver, "scs": ScsSolver, "csdp": CsdpSolver}[name]()
+
+
+def _even_up(d: int) -> int:
+    return d + (d % 2)
+
+
+@dataclass
+class _Reduced:
+    """The scenario after symmetry reduction and polynomialisation."""
+
+    polys: Polynomializer
+    z: list[Any]
+    region_ineq: list[Any]
+    region_eq: list[Any]
+    conditions: list[tuple[list[Any], Any]]  # (a_j numerators, c − γ‖w‖ numerator) over one positive denominator
+    sample: Callable[[np.random.Generator, int], dict[str, np.ndarray]]
+    float_check: Callable[[dict[str, np.ndarray], np.ndarray], np.ndarray]
+    pointwise: Callable[[dict[str, np.ndarray]], np.ndarray]
+    assumptions: list[str]
+
+
+_NO_X = np.zeros(0, dtype=object)
+
+
+def _eval_reduced(e: Any, vals: dict[str, np.ndarray]) -> np.ndarray:
+    n = len(next(iter(vals.values())))
+    return _eval_many(e, _NO_X, np.zeros((n, 0)), vals)
+
+
+def _reduce(sc: CbfScenario) -> _Reduced:
+    """Build the project's HOCBF chain symbolically and reduce it by symmetry."""
+    import pydrake.symbolic as sym
+
+    from resdob.core import Circle, DisturbanceEstimate, HalfPlane, MovingCircle, SafetyContext
+    from resdob.safety import SymbolicHOCBF, detect_relative_degree
+
+    model = sc.model
+    n = model.state_dim
+    if n < 4 or tuple(model.state_names[:4]) != ("x", "y", "theta", "v_x"):
+        raise InvalidInputError(f"{sc.name}: expected the [x, y, theta, v_x, ...] layout, got {model.state_names}")
+    order = detect_relative_degree(model)
+    if order != 2:
+        raise InvalidInputError(f"{sc.name}: the certificate handles relative degree 2, the model has {order}")
+    flt = sc.make_filter()
+    kind = "plane" if sc.geometry == "wall" else "circle"
+    with np.errstate(all="ignore"):
+        chain = SymbolicHOCBF(model, kind, 2, sc.alphas, sc.robot_radius)
+        xs = np.asarray(chain.x, dtype=object)
+        f = np.asarray(model.f(xs), dtype=object)
+        g = np.asarray(model.g(xs), dtype=object)
+    th = xs[2]
+    c, s, v = sym.Variable("c"), sym.Variable("s"), sym.Variable("v")
+    dvars = {i: sym.Variable(f"d{i}") for i in sc.d_hat_channels}
+    subs: dict[Any, Any] = {xs[3]: sym.Expression(v), chain.t: sym.Expression(0.0)}
+    for i in range(4, n):
+        subs[xs[i]] = sym.Expression(0.0)
+    for i in range(n):
+        subs[chain.offset[i]] = sym.Expression(dvars[i]) if i in dvars else sym.Expression(0.0)
+    positive: list[Any] = []
+    extra: dict[str, Any] = {}
+    lo, hi = sc.speed_range
+    assumptions = [
+        f"model {model.name}; filter = project's CBFFilter (dob-cbf preset, α = {tuple(sc.alphas)}), "
+        "chain from resdob.safety.SymbolicHOCBF",
+        f"region: 0 ≤ h ≤ {sc.layer} m, ψ₁ ≥ 0"
+        + (f", ψ₁ ≤ {sc.psi_layer}" if sc.psi_layer is not None else "")
+        + f", v_x ∈ [{lo}, {hi}] m/s, any heading (c² + s² = 1)",
+        f"DOB: γ = {sc.gamma:.4g}; d̂ anywhere in ‖d̂‖ ≤ {sc.d_hat_bound:.4g} on rows {tuple(sc.d_hat_channels)}",
+        f"control box {model.control_bounds.lower} … {model.control_bounds.upper}",
+    ]
+    if sc.geometry in ("circle", "moving_circle"):
+        rho = sym.Variable("rho")
+        positive.append(rho)
+        extra["rho"] = rho
+        subs[xs[0]] = -sym.Expression(rho)
+        subs[xs[1]] = sym.Expression(0.0)
+        cx, cy, cvx, cvy, cr = chain.params
+        subs[cx] = sym.Expression(0.0)
+        subs[cy] = sym.Expression(0.0)
+        subs[cr] = sym.Expression(sc.obstacle_radius)
+        if sc.geometry == "moving_circle":
+            vox, voy = sym.Variable("vox"), sym.Variable("voy")
+            extra["vox"], extra["voy"] = vox, voy
+            subs[cvx] = sym.Expression(vox)
+            subs[cvy] = sym.Expression(0.0) if sc.radial_motion else sym.Expression(voy)
+            assumptions.append(
+                f"obstacle velocity constant over the step, ‖v_O‖ ≤ {sc.obstacle_speed} m/s"
+                + (" along the line of centres" if sc.radial_motion else ", any direction")
+            )
+        else:
+            subs[cvx] = subs[cvy] = sym.Expression(0.0)
+        assumptions.append(
+            "symmetry: robot on the −X axis of the circle (the claim is invariant under rigid motions of the "
+            "world; the sampled re-check applies random ones)"
+        )
+    else:
+        dist = sym.Variable("dist")
+        extra["dist"] = dist
+        subs[xs[0]] = sym.Expression(0.0)
+        subs[xs[1]] = sym.Expression(dist)
+        nx_, ny_, off = chain.params
+        subs[nx_], subs[ny_], subs[off] = sym.Expression(0.0), sym.Expression(1.0), sym.Expression(0.0)
+        assumptions.append("symmetry: wall y = 0, safe side y ≥ 0 (re-checked under random rigid motions)")
+
+    def sub(e: Any) -> Any:
+        return as_expr(e).Substitute(subs)
+
+    h_e, psi_e = chain.psi[0], chain.psi[1]
+    grad = np.asarray(chain.grad_last, dtype=object)
+    with np.errstate(all="ignore"):
+        a_e = grad @ g
+        c_e = grad @ (f + np.asarray(chain.offset, dtype=object)) + chain.dt_last + sc.alphas[1] * psi_e
+        q_e = grad @ grad
+    # d̂ rows that do not reach ψ₁ or ∂ψ₁/∂x enter the condition only through
+    # ∂ψ₁/∂x·d̂ in c: their worst case over the ball is −θ̂·‖(∂ψ₁/∂x)_D‖, bounded like
+    # the margin below; the other d̂ rows stay indeterminates of the program.
+    chain_vars = set()
+    for e in (h_e, psi_e, *grad):
+        chain_vars |= {v.get_name() for v in as_expr(e).GetVariables()}
+    eliminated = tuple(i for i in sc.d_hat_channels if chain.offset[i].get_name() not in chain_vars)
+    kept = tuple(i for i in sc.d_hat_channels if i not in eliminated)
+    if eliminated:
+        for i in eliminated:
+            subs[chain.offset[i]] = sym.Expression(0.0)
+        dvars = {i: dvars[i] for i in kept}
+        assumptions.append(
+            f"d̂ rows {eliminated} enter only ∂ψ₁/∂x·d̂: worst case −θ̂·‖(∂ψ₁/∂x)_rows‖ taken in closed form"
+        )
+    with np.errstate(all="ignore"):
+        qd_e = np.sum([grad[i] * grad[i] for i in eliminated]) if eliminated else sym.Expression(0.0)
+    h_r, psi_r, c_r, q_r, qd_r = sub(h_e), sub(psi_e), sub(c_e), sub(q_e), sub(qd_e)
+    a_r = [sub(aj) for aj in a_e]
+
+    polys = Polynomializer(trig={th: (c, s)}, positive=set(positive))
+    region_ineq: list[Any] = []
+    h_frac = polys.fraction(h_r)  # positive denominator: the numerator has the sign of h
+    region_ineq += [h_frac.num, const_poly(sc.layer) * h_frac.den - h_frac.num]
+    psi_frac = polys.fraction(psi_r)
+    region_ineq.append(psi_frac.num)
+    if sc.psi_layer is not None:
+        region_ineq.append(const_poly(sc.psi_layer) * psi_frac.den - psi_frac.num)
+    region_ineq += [var_poly(v) - const_poly(lo), const_poly(hi) - var_poly(v)]
+    if dvars:
+        ball = const_poly(sc.d_hat_bound**2)
+        for dv in dvars.values():
+            ball = ball - var_poly(dv) * var_poly(dv)
+        region_ineq.append(ball)
+    if sc.geometry == "moving_circle":
+        vo2 = var_poly(extra["vox"]) * var_poly(extra["vox"])
+        if not sc.radial_motion:
+            vo2 = vo2 + var_poly(extra["voy"]) * var_poly(extra["voy"])
+        region_ineq.append(const_poly(sc.obstacle_speed**2) - vo2)
+    if "rho" in extra:
+        region_ineq.append(var_poly(extra["rho"]) - const_poly(sc.clearance))
+
+    # ---- sampling R and re-checking with the project's filter, in world coordinates ----
+    spec_kind = sc.geometry
+    names_d = [f"d{i}" for i in kept]
+
+    def draw(rng: np.random.Generator, M: int) -> dict[str, np.ndarray]:
+        vals: dict[str, np.ndarray] = {}
+        ang = rng.uniform(-np.pi, np.pi, M)
+        vals["c"], vals["s"] = np.cos(ang), np.sin(ang)
+        vals["v"] = rng.uniform(lo, hi, M)
+        key = "dist" if spec_kind == "wall" else "rho"
+        vals[key] = sc.clearance + rng.uniform(0.0, sc.layer, M)
+        # a quarter of the draws on the region's faces, where counterexamples live:
+        # h = 0, the slowest speed, headings along/across the boundary
+        face = rng.uniform(size=M) < 0.25
+        vals[key][face] = sc.clearance
+        vals["v"][rng.uniform(size=M) < 0.25] = lo
+        axis = rng.uniform(size=M) < 0.15
+        ang_axis = rng.integers(0, 4, M) * (np.pi / 2)
+        vals["c"][axis], vals["s"][axis] = np.cos(ang_axis[axis]), np.sin(ang_axis[axis])
+        if names_d:
+            u = rng.normal(size=(M, len(names_d)))
+            u /= np.linalg.norm(u, axis=1, keepdims=True)
+            r = sc.d_hat_bound * rng.uniform(0, 1, M) ** (1.0 / len(names_d))
+            for k, nm in enumerate(names_d):
+                vals[nm] = u[:, k] * r
+        if spec_kind == "moving_circle":
+            if sc.radial_motion:
+                vals["vox"], vals["voy"] = rng.uniform(-sc.obstacle_speed, sc.obstacle_speed, M), np.zeros(M)
+            else:
+                r = sc.obstacle_speed * np.sqrt(rng.uniform(0, 1, M))
+                b = rng.uniform(-np.pi, np.pi, M)
+                vals["vox"], vals["voy"] = r * np.cos(b), r * np.sin(b)
+        # a random rigid motion of the world, to exercise the symmetry assumption
+        vals["_rot"] = rng.uniform(-np.pi, np.pi, M)
+        vals["_tx"] = rng.uniform(-2.0, 2.0, M)
+        vals["_ty"] = rng.uniform(-2.0, 2.0, M)
+        return vals
+
+    def world(vals: dict[str, np.ndarray], k: int) -> tuple[np.ndarray, SafetyContext]:
+        al = float(vals["_rot"][k])
+        R = np.array([[math.cos(al), -math.sin(al)], [math.sin(al), math.cos(al)]])
+        t = np.array([vals["_tx"][k], vals["_ty"][k]])
+        x = np.zeros(n)
+        p = np.array([-vals["rho"][k], 0.0]) if spec_kind != "wall" else np.array([0.0, vals["dist"][k]])
+        x[0:2] = R @ p + t
+        x[2] = math.atan2(vals["s"][k], vals["c"][k]) + al
+        x[3] = vals["v"][k]
+        d = np.zeros(n)
+        for i, nm in zip(kept, names_d):
+            d[i] = vals[nm][k]
+        d[0:2] = R @ d[0:2]  # position rows rotate with the world; heading/speed rows do not
+        spec: Any
+        if spec_kind == "wall":
+            nrm = R @ np.array([0.0, 1.0])
+            spec = HalfPlane((float(nrm[0]), float(nrm[1])), float(nrm @ t))
+        elif spec_kind == "moving_circle":
+            vo = R @ np.array([vals["vox"][k], vals["voy"][k]])
+            spec = MovingCircle((float(t[0]), float(t[1])), (float(vo[0]), float(vo[1])), sc.obstacle_radius)
+        else:
+            spec = Circle((float(t[0]), float(t[1])), sc.obstacle_radius)
+        if eliminated and sc.d_hat_bound > 0:
+            # worst case over ‖d̂_E‖ ≤ θ̂ of ∂ψ₁/∂x·d̂ (these rows do not change the gradient)
+            _, grad_k, _ = chain.evaluate(x, spec, d)
+            gE = grad_k[list(eliminated)]
+            nE = float(np.linalg.norm(gE))
+            if nE > 0:
+                d[list(eliminated)] = -sc.d_hat_bound * gE / nE
+        est = DisturbanceEstimate(t_ns=0, d_hat=d, bound=sc.gamma)
+        return x, SafetyContext(specs=(spec,), disturbance=est)
+
+    def rows(vals: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
+        N = len(vals["v"])
+        A = np.zeros((N, model.control_dim))
+        B, H, PSI, GN = (np.zeros(N) for _ in range(4))
+        for k in range(N):
+            x, ctx = world(vals, k)
+            cs = flt.constraints(x, ctx)
+            A[k], B[k], H[k], PSI[k], GN[k] = (
+                cs.a[0, 0],
+                cs.b[0, 0],
+                cs.barriers[0, 0],
+                cs.psi_last[0, 0],
+                cs.grad_norm[0, 0],
+            )
+        return A, B, H, PSI, GN
+
+    def _eval_probe(e: Any, vals: dict[str, np.ndarray]) -> np.ndarray:
+        """Evaluate a chain expression (state, offset, parameters) at sampled world states."""
+        e = as_expr(e)
+        out = np.empty(len(vals["v"]))
+        for k in range(len(out)):
+            x, ctx = world(vals, k)
+            spec = ctx.specs[0]
+            env: dict[str, float] = {chain.t.get_name(): 0.0}
+            for var, val in zip(chain.x, x):
+                env[var.get_name()] = float(val)
+            d = np.asarray(ctx.disturbance.d_hat) if ctx.disturbance is not None else np.zeros(n)
+            for var, val in zip(chain.offset, d):
+                env[var.get_name()] = float(val)
+            for var, val in zip(chain.params, chain.spec_params(spec)):
+                env[var.get_name()] = float(val)
+            fv = list(e.GetVariables())
+            out[k] = e.Evaluate({var: env[var.get_name()] for var in fv}) if fv else float(e.Evaluate())
+        return out
+
+    def sample(rng: np.random.Generator, N: int) -> dict[str, np.ndarray]:
+        """Rejection-sample ``N`` states of R (reduced coordinates + the rigid motion)."""
+        kept: dict[str, list[np.ndarray]] = {}
+        got = 0
+        for _ in range(40):
+            if got >= N:
+                break
+            vals = draw(rng, 2 * N)
+            _, _, H, PSI, _ = rows(vals)
+            keep = (H >= 0) & (sc.layer >= H) & (PSI >= 0)
+            if sc.psi_layer is not None:
+                keep &= sc.psi_layer >= PSI
+            for key, arr in vals.items():
+                kept.setdefault(key, []).append(arr[keep])
+            got += int(keep.sum())
+        return {key: np.concatenate(arrs)[:N] for key, arrs in kept.items()}
+
+    def float_check(vals: dict[str, np.ndarray], U: np.ndarray) -> np.ndarray:
+        """``a·u − b`` of the project's filter row at each sampled state for control ``U``."""
+        A, B, *_ = rows(vals)
+        return np.sum(A * U, axis=1) - B
+
+    lo_u, hi_u = model.control_bounds.lower_array, model.control_bounds.upper_array
+
+    def pointwise(vals: dict[str, np.ndarray]) -> np.ndarray:
+        """``max_{u ∈ box} a·u − b`` per sampled state: < 0 means the QP is infeasible there."""
+        A, B, *_ = rows(vals)
+        return np.sum(np.maximum(A * lo_u, A * hi_u), axis=1) - B
+
+    # ---- the HOCBF condition a·u + c − γ‖w‖ ≥ 0, the norm bounded by AM-GM ----
+    # ‖w‖ ≤ (‖w‖² + κ²)/(2κ) for any κ > 0, tight at ‖w‖ = κ; κ = geometric mean of the
+    # extreme ‖w‖ sampled on R, which minimises the worst-case loss (‖w‖ − κ)²/(2κ).
+    probe = sample(np.random.default_rng(12345), 300)
+    if len(probe["v"]) == 0:
+        raise InvalidInputError(f"{sc.name}: the declared region is empty (no sampled state satisfies it)")
+    *_, GN = rows(probe)
+    kappa = float(np.sqrt(max(GN.min(), 1e-6) * max(GN.max(), 1e-6)))
+    margin = sc.gamma * (q_r + kappa**2) / (2 * kappa)
+    if eliminated and sc.d_hat_bound > 0:
+        qd = np.sqrt(np.maximum(_eval_probe(qd_e, probe), 0.0))
+        kd = float(np.sqrt(max(qd.min(), 1e-6) * max(qd.max(), 1e-6)))
+        margin = margin + sc.d_hat_bound * (qd_r + kd**2) / (2 * kd)
+        assumptions.append(f"‖(∂ψ₁/∂x)_rows‖ bounded the same way, κ_d = {kd:.4g}")
+    fr_a = [polys.fraction(aj) for aj in a_r]
+    fr_b = polys.fraction(c_r - margin)
+    nums, _den = common_denominator([*fr_a, fr_b])
+    conditions = [(nums[:-1], nums[-1])]
+    if sc.gamma > 0:
+        assumptions.append(f"margin bound ‖∂ψ₁/∂x‖ ≤ (‖·‖² + κ²)/(2κ), κ = {kappa:.4g} (sound; tight at κ)")
+    region_ineq.extend(polys.inequalities)
+    seen: set[str] = set()
+    region_ineq = [p for p in region_ineq if not (str(p) in seen or seen.add(str(p)))]  # type: ignore[func-returns-value]
+    region_eq = list(polys.equalities)
+    zs: dict[str, Any] = {}
+    for p in [*region_ineq, *region_eq, *nums]:
+        for var in p.indeterminates():
+            zs[var.get_name()] = var
+    z = [zs[k] for k in sorted(zs)]
+    state_names = {xs[i].get_name() for i in range(n)}
+    if any(var.get_name() in state_names for var in z):
+        raise InvalidInputError(f"{sc.name}: unreduced state variables remain in the constraint")
+    assumptions.extend(f"aux: {note}" for note in polys.notes)
+    return _Reduced(polys, z, region_ineq, region_eq, conditions, sample, float_check, pointwise, assumptions)
+
+
+_NUMPY_NS = {"pow": np.power, "sqrt": np.sqrt, "cos": np.cos, "sin": np.sin, "abs": np.abs, "exp": np.exp}
+_COMPILED: dict[str, Any] = {}
+
+
+def _eval_many(e: Any, xs: np.ndarray, X: np.ndarray, vals: dict[str, np.ndarray]) -> np.ndarray:
+    """Evaluate a symbolic expression on many states (and obstacle-velocity samples), vectorised.
+
+    The expression's text form uses only ``pow, sqrt, cos, sin, abs`` and
+    variable names, so it is compiled once into a numpy expression; anything
+    else falls back to Drake's own ``Evaluate`` per sample.
+    """
+    e = as_expr(e)
+    fvars = list(e.GetVariables())
+    N = len(X)
+    if not fvars:
+        return np.full(N, float(e.Evaluate()))
+    idx = {xs[i].get_name(): i for i in range(len(xs))}
+    env = {}
+    for var in fvars:
+        nm = var.get_name()
+        env[nm] = X[:, idx[nm]] if nm in idx else np.asarray(vals[nm], dtype=np.float64)[:N]
+    text = e.to_string()
+    code = _COMPILED.get(text)
+    if code is None and all(nm.isidentifier() for nm in env):
+        try:
+            code = compile(text, "<drake-expression>", "eval")
+        except SyntaxError:
+            code = None
+        _COMPILED[text] = code
+    if code is not None:
+        out = eval(code, {"__builtins__": {}, **_NUMPY_NS}, env)
+        return np.broadcast_to(np.asarray(out, dtype=np.float64), (N,)).copy()
+    res = np.empty(N)
+    for k in range(N):
+        res[k] = e.Evaluate({var: float(env[var.get_name()][k]) for var in fvars})
+    return res
+
+
+def certify(sc: CbfScenario, cfg: SosConfig | None = None) -> SosResult:
+    """Search for an SOS certificate of QP feasibility on the scenario's region."""
+    import pydrake.symbolic as sym
+    from pydrake.solvers import MathematicalProgram
+
+    cfg = cfg or SosConfig()
+    t0 = time.perf_counter()
+    red = _reduce(sc)
+    pre = red.sample(np.random.default_rng(cfg.seed + 1), cfg.samples)
+    names = tuple(v.get_name() for v in red.z)
+    if len(pre["v"]):
+        slack = red.pointwise(pre)
+        k = int(np.argmin(slack))
+        if slack[k] < 0:
+            where = ", ".join(f"{key}={pre[key][k]:.4g}" for key in sorted(pre) if not key.startswith("_"))
+            return SosResult(
+                sc.name,
+                False,
+                f"no certificate: QP infeasible at a sampled state of R ({where}; max a·u − b = {slack[k]:.4g})",
+                "pointwise",
+                cfg.controller_degree,
+                cfg.multiplier_degree,
+                0.0,
+                time.perf_counter() - t0,
+                names,
+                tuple(red.assumptions),
+                len(pre["v"]),
+                int(np.sum(slack < 0)),
+                float(slack[k]),
+            )
+    prog = MathematicalProgram()
+    prog.AddIndeterminates(np.array(red.z, dtype=object))
+    zvars = sym.Variables(np.array(red.z, dtype=object))
+    m = sc.model.control_dim
+    lo, hi = sc.model.control_bounds.lower_array, sc.model.control_bounds.upper_array
+    aux = {v.get_id() for v in red.polys.new_vars}
+    uvars = sym.Variables(np.array([v for v in red.z if v.get_id() not in aux], dtype=object))
+    eps = const_poly(cfg.strict_margin)
+    NP = MathematicalProgram.NonnegativePolynomial
+    kind = {"sos": NP.kSos, "sdsos": NP.kSdsos, "dsos": NP.kDsos}[cfg.cone]
+
+    degrees = [0]
+
+    def psatz(p: Any, margin: Any, extra: tuple[Any, ...] = ()) -> None:
+        ineqs = [_normalised(gi) for gi in [*red.region_ineq, *extra]]
+        deg = _even_up(max(p.TotalDegree(), *(gi.TotalDegree() for gi in [*ineqs, *red.region_eq]))) + cfg.extra_degree
+        degrees.append(deg)
+        rhs = p - margin
+        for gi in ineqs:
+            dm = min(deg - gi.TotalDegree(), cfg.multiplier_degree)
+            dm -= dm % 2
+            if dm < 0:
+                continue
+            if dm == 0:
+                sigma = prog.NewContinuousVariables(1, "k")[0]
+                prog.AddBoundingBoxConstraint(0.0, np.inf, sigma)
+                rhs = rhs - gi * sym.Polynomial({sym.Monomial(): as_expr(sigma)})
+                continue
+            sigma, _ = prog.NewSosPolynomial(zvars, dm, kind)
+            rhs = rhs - sigma * gi
+        for ej in map(_normalised, red.region_eq):
+            dm = max(deg - ej.TotalDegree(), 0)
+            lam = prog.NewFreePolynomial(zvars, dm)
+            rhs = rhs - lam * ej
+        prog.AddSosConstraint(rhs, kind)
+
+    U: list[Any] = []
+    if cfg.method == "controller":
+        U = [prog.NewFreePolynomial(uvars, cfg.controller_degree, f"u{j}") for j in range(m)]
+        for j in range(m):
+            psatz(const_poly(hi[j]) - U[j], const_poly(0.0))
+            psatz(U[j] - const_poly(lo[j]), const_poly(0.0))
+        for a_nums, b_num in red.conditions:
+            p = b_num
+            for j in range(m):
+                p = p + a_nums[j] * U[j]
+            psatz(p, eps)
+    else:
+        # max over the box of a·u is attained at a vertex chosen by the signs of a:
+        # one certificate per sign pattern, on the part of R where a has those signs.
+        for a_nums, b_num in red.conditions:
+            for signs in itertools.product((1, -1), repeat=m):
+                p = b_num
+                extra = []
+                for j, sg in enumerate(signs):
+                    if a_nums[j].monomial_to_coefficient_map():
+                        p = p + a_nums[j] * const_poly(hi[j] if sg > 0 else lo[j])
+                        extra.append(a_nums[j] * const_poly(float(sg)))
+                    elif sg < 0:
+                        break  # a_j ≡ 0: one pattern suffices
+                else:
+                    psatz(_normalised(p), eps, tuple(extra))
+    build = time.perf_counter() - t0
+    solver = _make_solver(cfg.solver)
+    t1 = time.perf_counter()
+    res = solver.Solve(prog)
+    solve_time = time.perf_counter() - t1
+    status = str(res.get_solution_result()).split(".")[-1]
+    if not res.is_success():
+        return SosResult(
+            sc.name,
+            False,
+            f"no certificate ({status})",
+            solver.solver_id().name(),
+            cfg.controller_degree,
+            cfg.multiplier_degree,
+            solve_time,
+            build,
+            names,
+            tuple(red.assumptions),
+            0,
+            0,
+            math.nan,
+            psatz_degree=max(degrees),
+        )
+    # float re-check on sampled states of R, with the project's filter rows
+    vals = red.sample(np.random.default_rng(cfg.seed), cfg.samples)
+    N = len(vals["v"])
+    u_sol = [sym.Polynomial(res.GetSolution(Uj.ToExpression()), uvars) for Uj in U]
+    if cfg.method == "controller":
+        Us = np.stack([_eval_reduced(p.ToExpression(), vals) for p in u_sol], axis=1) if N else np.zeros((0, m))
+        margin = red.float_check(vals, Us) if N else np.zeros(0)
+    else:
+        margin = red.pointwise(vals) if N else np.zeros(0)
+        Us = np.zeros((N, m))
+    in_box = np.all((Us >= lo - 1e-6) & (Us <= hi + 1e-6), axis=1)
+    bad = int(np.sum((margin < -1e-6) | ~in_box))
+    certified = bad == 0 and N > 0
+    status_txt = "certified" if certified else f"solver success but {bad}/{N} sampled states violate"
+    return SosResult(
+        sc.name,
+        certified,
+        status_txt,
+        solver.solver_id().name(),
+        cfg.controller_degree,
+        cfg.multiplier_degree,
+        solve_time,
+        build,
+        names,
+        tuple(red.assumptions),
+        N,
+        bad,
+        float(np.min(margin)) if N else math.nan,
+        tuple(str(p.RemoveTermsWithSmallCoefficients(1e-8)) for p in u_sol),
+        psatz_degree=max(degrees),
+    )
