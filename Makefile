@@ -25,9 +25,10 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
-## The main job on built-in defaults.
+## The main job on built-in defaults: a short res-dob-cbf training on PointGoal1
+## with the paper's disturbances; prints where its curve and summary are.
 run: setup
-	$(BIN)/resdob perf --quick
+	$(THREADS) $(BIN)/resdob train --out runs/make-run --overwrite
 
 ## Quality gates + the test suite (slow tests excluded).
 test: setup lint typecheck imports pytest replay
@@ -51,7 +52,8 @@ replay: setup
 
 ## Tests marked slow (CI runs them when its time budget allows).
 test-slow: setup
-	$(THREADS) HYPOTHESIS_PROFILE=$${HYPOTHESIS_PROFILE:-ci} $(BIN)/python -m pytest -n 2 -m slow --durations=15 $(PYTEST_ARGS)
+	$(THREADS) HYPOTHESIS_PROFILE=$${HYPOTHESIS_PROFILE:-ci} $(BIN)/python -m pytest -n 2 -m slow --durations=15 $(PYTEST_ARGS); \
+	  rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests are marked slow"; else exit $$rc; fi
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis build *.egg-info

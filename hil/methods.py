@@ -63,13 +63,13 @@ class MethodConfig:
 
     @property
     def uses_dob(self) -> bool:
-        """Whether the method has a disturbance observer."""
-        return "dob" in self.method
+        """Whether the method has a disturbance observer (as its safety preset says)."""
+        return method_preset(self.method).use_dob
 
     @property
     def uses_residual(self) -> bool:
-        """Whether the method learns a residual model."""
-        return self.method.startswith("res")
+        """Whether the method learns a residual model (as its safety preset says)."""
+        return method_preset(self.method).use_residual
 
 
 @dataclass(frozen=True)

@@ -54,15 +54,26 @@ class MethodSpec:
     description: str
 
 
-METHODS: dict[str, MethodSpec] = {
-    "ppo-lag": MethodSpec("ppo-lag", False, False, False, "PPO-Lagrangian without a safety filter"),
-    "cbf": MethodSpec("cbf", True, False, False, "CBF-QP filter on the nominal model only"),
-    "dob-cbf": MethodSpec("dob-cbf", True, True, False, "robust CBF with a disturbance observer (Cheng et al.)"),
-    "res-cbf": MethodSpec("res-cbf", True, False, True, "CBF on nominal + online residual model"),
-    "res-dob-cbf": MethodSpec(
-        "res-dob-cbf", True, True, True, "robust CBF with residual model and disturbance observer (the paper)"
-    ),
+_DESCRIPTIONS = {
+    "ppo-lag": "PPO-Lagrangian without a safety filter",
+    "cbf": "CBF-QP filter on the nominal model only",
+    "dob-cbf": "robust CBF with a disturbance observer (Cheng et al.)",
+    "res-cbf": "CBF on nominal + online residual model",
+    "res-dob-cbf": "robust CBF with residual model and disturbance observer (the paper)",
 }
+
+
+def _spec(name: str) -> MethodSpec:
+    # Which parts a method uses is decided once, by its safety-filter preset.
+    from resdob.safety import method_preset
+
+    cfg = method_preset(name)
+    return MethodSpec(
+        name, cfg.use_cbf, cfg.use_cbf and cfg.use_dob, cfg.use_cbf and cfg.use_residual, _DESCRIPTIONS[name]
+    )
+
+
+METHODS: dict[str, MethodSpec] = {name: _spec(name) for name in METHOD_NAMES}
 
 
 def method_spec(name: str) -> MethodSpec:

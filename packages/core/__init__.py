@@ -14,6 +14,7 @@ from resdob.core.config import (
 from resdob.core.estimation import (
     DisturbanceEstimate,
     DisturbanceObserver,
+    ResidualJacobian,
     ResidualModel,
     TransitionBatch,
     ZeroResidual,
@@ -62,6 +63,7 @@ __all__ = [
     "Plant",
     "Policy",
     "ResdobError",
+    "ResidualJacobian",
     "ResidualModel",
     "SafetyContext",
     "SafetyFilter",

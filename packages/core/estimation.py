@@ -109,6 +109,19 @@ class ResidualModel(Protocol):
         ...
 
 
+@runtime_checkable
+class ResidualJacobian(Protocol):
+    """Optional extra of a :class:`ResidualModel`: the analytic Jacobian of ``Δf``.
+
+    A high-order CBF differentiates the drift; a residual that offers this is
+    differentiated exactly, one that does not is frozen at the current state.
+    """
+
+    def jac_delta_f(self, x: FloatArray) -> FloatArray:
+        """``∂Δf/∂x``, shape ``(n, n)`` or ``(N, n, n)``."""
+        ...
+
+
 @dataclass(frozen=True)
 class ZeroResidual:
     """The residual of a method without residual learning: always zero."""

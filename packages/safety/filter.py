@@ -45,6 +45,7 @@ from resdob.core import (
     FilterResult,
     FloatArray,
     InvalidInputError,
+    ResidualJacobian,
     ResidualModel,
     SafetyContext,
     SafetySpec,
@@ -291,7 +292,7 @@ class CBFFilter:
         else:
             self.relative_degree = cfg.relative_degree or 0
         self.alphas = expand_alphas(cfg.alphas, max(self.relative_degree, 1))
-        self._res_jac = getattr(self.residual, "jac_delta_f", None) if self.residual is not None else None
+        self._res_jac = self.residual.jac_delta_f if isinstance(self.residual, ResidualJacobian) else None
         self._symbolic: dict[str, SymbolicHOCBF] = {}
         self._osqp: dict[int, OsqpQP] = {}
         self._pack_cache: tuple[Any, SpecBatch] | None = None

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from resdob.core import InvalidInputError, add_config_arguments
+from resdob.core import InvalidInputError, add_config_arguments, config_from_args
 
 HELP = "Train PPO-Lagrangian with a safety filter (ppo-lag, cbf, dob-cbf, res-cbf, res-dob-cbf)."
 DEFAULT_OUT = Path("runs/train")
@@ -36,33 +36,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-progress", action="store_true", help="no live progress bar")
     add_config_arguments(parser, TrainConfig)
-
-
-def config_with_factory_defaults(cls: type, args: argparse.Namespace, prefix: str = "") -> Any:
-    """Like :func:`resdob.core.config_from_args`, but a nested config starts from its field's
-    default factory (e.g. ``TrainConfig.residual``), with only the flags given replacing fields."""
-    values: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):
-        factory = f.default_factory
-        if factory is not dataclasses.MISSING and dataclasses.is_dataclass(base := factory()):
-            given = {
-                g.name: config_with_factory_defaults(type(getattr(base, g.name)), args, f"{prefix}{f.name}_{g.name}_")
-                if dataclasses.is_dataclass(getattr(base, g.name))
-                else _given(args, f"{prefix}{f.name}_{g.name}")
-                for g in dataclasses.fields(base)
-            }
-            nested = {k: v for k, v in given.items() if v is not None}
-            values[f.name] = dataclasses.replace(base, **nested)  # type: ignore[type-var]
-        else:
-            v = _given(args, f"{prefix}{f.name}")
-            if v is not None:
-                values[f.name] = v
-    return cls(**values)
-
-
-def _given(args: argparse.Namespace, dest: str) -> Any:
-    v = getattr(args, dest, None)
-    return tuple(v) if isinstance(v, list) else v
 
 
 def _given_flags(args: argparse.Namespace) -> list[str]:
@@ -96,7 +69,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if args.steps is not None:
             cfg = dataclasses.replace(cfg, steps=int(args.steps))
     else:
-        cfg = config_with_factory_defaults(tr.TrainConfig, args)
+        cfg = config_from_args(tr.TrainConfig, args)
         if args.overwrite and out.exists():
             for old in [*out.glob("epoch_*.pt"), *(out / f for f in tr.RUN_FILES)]:
                 old.unlink(missing_ok=True)
