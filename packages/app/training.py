@@ -695,12 +695,21 @@ def train(
         writer.writerows(rows)
     interrupted = False
     done_here = 0
+    written = trainer.epoch  # last epoch whose metrics row is in metrics.csv
+
+    def write_rows_up_to(epoch: int) -> None:
+        nonlocal written
+        rows = [m.row() for m in trainer.history if written < m.epoch <= epoch]
+        if rows:
+            with metrics_path.open("a", newline="") as fh:
+                csv.writer(fh).writerows(rows)
+        written = max(written, epoch)
+
     try:
         while trainer.epoch < cfg.epochs and (stop_after_epochs is None or done_here < stop_after_epochs):
             m = trainer.run_epoch(on_steps)
             done_here += 1
-            with metrics_path.open("a", newline="") as fh:
-                csv.writer(fh).writerow(m.row())
+            write_rows_up_to(m.epoch)
             state = trainer.boundary_state
             save_checkpoint(state, out_dir / CHECKPOINT)
             if trainer.epoch % cfg.checkpoint_every == 0:
@@ -709,9 +718,17 @@ def train(
                 on_epoch(m)
     except KeyboardInterrupt:
         interrupted = True
+        # The metrics row and the checkpoint of the last completed epoch go
+        # together, wherever in the loop the interrupt landed.
+        write_rows_up_to(int(trainer.boundary_state["epoch"]))
         save_checkpoint(trainer.boundary_state, out_dir / CHECKPOINT)
     finally:
         trainer.close()
+    # Report exactly what is on disk: a Ctrl-C that lands after an epoch's
+    # counters moved but before its snapshot was taken drops that epoch.
+    saved = trainer.boundary_state
+    epochs_done, steps_done = int(saved["epoch"]), int(saved["steps"])
+    history = [m for m in trainer.history if m.epoch <= epochs_done]
     all_rows = read_metrics(metrics_path)
     if all_rows:
         plot_curve(
@@ -720,7 +737,7 @@ def train(
             cost_limit=cfg.ppo.lagrange.cost_limit,
             title=f"{cfg.env_id} · {cfg.method} · seed {cfg.seed}",
         )
-    return RunResult(out_dir, trainer.history, interrupted, trainer.epoch, trainer.steps)
+    return RunResult(out_dir, history, interrupted, epochs_done, steps_done)
 
 
 def summarise(rows: list[dict[str, float]], *, last: int = 5) -> dict[str, float]:

@@ -185,3 +185,39 @@ def test_env_workers_do_not_change_results(tmp_path):
     train(cfg, tmp_path / "inproc", workers=0)
     train(cfg, tmp_path / "workers", workers=2)
     assert _metric_rows(tmp_path / "inproc" / METRICS_FILE) == _metric_rows(tmp_path / "workers" / METRICS_FILE)
+
+
+@pytest.mark.parametrize("where", ["before_snapshot", "before_metrics_row"])
+def test_interrupt_at_an_epoch_edge_keeps_checkpoint_metrics_and_summary_in_step(tmp_path, monkeypatch, where):
+    """Ctrl-C can land (a) after an epoch's counters moved but before its snapshot, or
+    (b) after the epoch finished but before its metrics row was written. Either way the
+    result, the checkpoint and metrics.csv must agree, and resuming must equal a full run."""
+    one_thread()
+    cfg = tiny_config("res-cbf", seed=11)
+    train(cfg, tmp_path / "full", env_factory=toy_env, layer_factory=toy_layer)
+    orig_run, orig_state = Trainer.run_epoch, Trainer.state_dict
+    calls = {"run": 0}
+
+    def run_epoch(self, on_steps=None):
+        calls["run"] += 1
+        m = orig_run(self, on_steps)
+        if where == "before_metrics_row" and calls["run"] == 2:
+            raise KeyboardInterrupt  # epoch 2 done and snapshotted, row not yet written
+        return m
+
+    def state_dict(self):
+        if where == "before_snapshot" and calls["run"] == 2 and self.epoch == 2:
+            raise KeyboardInterrupt  # epoch counter is 2, snapshot still at epoch 1
+        return orig_state(self)
+
+    monkeypatch.setattr(Trainer, "run_epoch", run_epoch)
+    monkeypatch.setattr(Trainer, "state_dict", state_dict)
+    res = train(cfg, tmp_path / "int", env_factory=toy_env, layer_factory=toy_layer)
+    expected = 1 if where == "before_snapshot" else 2
+    assert res.interrupted and res.epochs_done == expected == len(res.metrics)
+    assert load_checkpoint(tmp_path / "int" / CHECKPOINT)["epoch"] == expected
+    assert len(_metric_rows(tmp_path / "int" / METRICS_FILE)) == expected
+    monkeypatch.setattr(Trainer, "run_epoch", orig_run)
+    monkeypatch.setattr(Trainer, "state_dict", orig_state)
+    train(cfg, tmp_path / "int", resume=True, env_factory=toy_env, layer_factory=toy_layer)
+    assert _metric_rows(tmp_path / "full" / METRICS_FILE) == _metric_rows(tmp_path / "int" / METRICS_FILE)
