@@ -114,3 +114,12 @@ def test_ctrl_c_saves_checkpoint_and_resume_continues(tmp_path):
 
     assert main(["train", "--out", str(out), "--resume", "--steps", str(80 * (epoch + 1)), "--no-progress"]) == 0
     assert torch.load(out / "last.pt", weights_only=False)["epoch"] == epoch + 1
+
+
+def test_train_with_the_progress_bar(tmp_path, capsys):
+    """The default (interactive) path draws a tqdm bar: its dependency must be installed."""
+    argv = ["train", "--out", str(tmp_path / "bar"), *[a for a in TINY if a != "--no-progress"]]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    assert "step" in captured.err  # tqdm writes its bar (unit="step") to stderr
+    assert json.loads(captured.out.strip().splitlines()[-1])["exit_code"] == 0
