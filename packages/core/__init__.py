@@ -33,6 +33,7 @@ from resdob.core.safety import (
 from resdob.core.types import (
     NS_PER_S,
     AnyArray,
+    BoolArray,
     FloatArray,
     InvalidInputError,
     ResdobError,
@@ -46,6 +47,7 @@ from resdob.core.types import (
 __all__ = [
     "NS_PER_S",
     "AnyArray",
+    "BoolArray",
     "Circle",
     "Clock",
     "ControlAffineModel",

@@ -12,10 +12,10 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from resdob.core.types import FloatArray, InvalidInputError, TimeNs
+from resdob.core.types import BoolArray, FloatArray, InvalidInputError, TimeNs
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class DisturbanceEstimate:
     """One output of a disturbance observer.
 
@@ -29,12 +29,18 @@ class DisturbanceEstimate:
         fault: ``None`` when healthy; otherwise a short reason (e.g. "non-finite
             input") after which the observer reset itself. Consumers must treat
             a faulted estimate as ``d̂ = 0`` with ``bound = inf``.
+        faulted: For a batch only: boolean mask of shape ``(N,)`` saying which
+            environments the ``fault`` applies to (those were reset; their rows
+            of ``d_hat`` are 0 and of ``bound`` inf). ``None`` means the fault,
+            if any, applies to every environment — so a consumer that ignores
+            the mask still fails safe.
     """
 
     t_ns: TimeNs
     d_hat: FloatArray
     bound: float | FloatArray
     fault: str | None = None
+    faulted: BoolArray | None = None
 
     @property
     def healthy(self) -> bool:

@@ -17,6 +17,9 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 """A float64 array (states, controls, estimates)."""
 
+BoolArray = npt.NDArray[np.bool_]
+"""A boolean mask (e.g. which environments of a batch faulted)."""
+
 AnyArray = npt.NDArray[Any]
 """An array of floats, ``AutoDiffXd`` or symbolic ``Expression`` values."""
 
