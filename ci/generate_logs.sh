@@ -32,4 +32,17 @@ resdob hil run --interface virtual --emulate --method dob-cbf --duration 10 \
 resdob hil run --interface virtual --emulate --method res-dob-cbf --duration 8 --train-every 10 \
   --record "$out/train_res_dob_cbf.mcap"
 
+# 5. On-car PPO-Lagrangian training as in the paper: a policy pre-trained in the
+#    simulated arena ignoring the hazard (ppo-lag, multiplier held at 0; a tiny,
+#    seeded, deterministic run) keeps training through the harness with the
+#    multiplier on (an update every 100 decisions) while RES-DOB-CBF filters it
+#    and the residual learns online. Replay re-runs observer, residual and filter.
+pre=ci/.pretrain
+resdob train --robot f110 --task arena --method ppo-lag --ppo-lagrange-fixed --steps 400 --num-envs 1 \
+  --epoch-steps 200 --episode-length 200 --out "$pre" --overwrite > /dev/null
+resdob hil run --interface virtual --emulate --method res-dob-cbf --duration 8 --train-every 10 \
+  --policy "checkpoint:$pre/last.pt" --train --update-every 100 \
+  --record "$out/train_policy_res_dob_cbf.mcap"
+rm -rf "$pre"
+
 ls -l "$out"

@@ -6,10 +6,12 @@
 * :mod:`resdob.hil.emulator` — the emulated car (plant + VESC + bridge firmware).
 * :mod:`resdob.hil.log` / :mod:`resdob.hil.replay` — MCAP recording, replay and ``--check``.
 * :mod:`resdob.hil.methods` / :mod:`resdob.hil.session` — the paper's methods on the car; one run end to end.
+* :mod:`resdob.hil.agent` — a simulator-pre-trained PPO-Lagrangian policy on the car, trained on there.
 
 See docs/HIL.md.
 """
 
+from resdob.hil.agent import BackgroundResidual, OnCarAgent, PolicyConfig, PolicyIO, load_policy_checkpoint
 from resdob.hil.emulator import CarEmulator, EmulatorConfig, EmulatorStats, FaultPlan
 from resdob.hil.harness import (
     Harness,
@@ -38,6 +40,7 @@ from resdob.hil.transport import (
 )
 
 __all__ = [
+    "BackgroundResidual",
     "CanBusTransport",
     "CarEmulator",
     "CommuteConfig",
@@ -57,6 +60,9 @@ __all__ = [
     "McapReplayTransport",
     "Method",
     "NotArmedError",
+    "OnCarAgent",
+    "PolicyConfig",
+    "PolicyIO",
     "ResidualTrainer",
     "StepOutcome",
     "Transport",
@@ -64,6 +70,7 @@ __all__ = [
     "TransportStats",
     "TripRecord",
     "f110_command",
+    "load_policy_checkpoint",
     "open_transport",
     "read_log",
     "register_transport",

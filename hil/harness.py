@@ -66,8 +66,10 @@ from resdob.firmware_bridge import (
     encode_estop,
     encode_host_heartbeat,
 )
+from resdob.hil.agent import BackgroundResidual, OnCarAgent
 from resdob.hil.log import McapRecorder
 from resdob.hil.transport import Transport
+from resdob.learning import MLPResidual
 
 TELEMETRY = ("POSE", "TWIST", "IMU")
 """Frames the state is built from; all three must be fresh."""
@@ -138,6 +140,8 @@ class Method:
         observation: State (and time) → policy observation.
         command: Filtered control → drive command.
         name: Method name for logs.
+        agent: A learnt policy (:class:`~resdob.hil.agent.OnCarAgent`) that replaces ``policy``
+            and may train on the car, or ``None``.
     """
 
     policy: Policy
@@ -149,6 +153,7 @@ class Method:
     observation: Callable[[FloatArray, TimeNs], FloatArray] = field(default=lambda x, t: x)
     command: Callable[[FloatArray], DriveCommand] = field(default=f110_command)
     name: str = "custom"
+    agent: OnCarAgent | None = None
 
 
 @dataclass
@@ -168,10 +173,15 @@ class HarnessStats:
     filter_fallbacks: int = 0
     infeasible: int = 0
     train_updates: int = 0
+    policy_updates: int = 0
+    multiplier: float | None = None
     estop_reason: str | None = None
     estop_t_ns: TimeNs | None = None
     latency_ns: deque[int] = field(default_factory=lambda: deque(maxlen=200_000))
     compute_ns: deque[int] = field(default_factory=lambda: deque(maxlen=200_000))
+    compute_cpu_ns: deque[int] = field(default_factory=lambda: deque(maxlen=200_000))
+    """CPU time of the control thread per step (diagnostic: what the step itself computed,
+    without the time it waited for the CPU or the GIL)."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary."""
@@ -190,10 +200,21 @@ class HarnessStats:
             "filter_fallbacks": self.filter_fallbacks,
             "infeasible": self.infeasible,
             "train_updates": self.train_updates,
+            "policy_updates": self.policy_updates,
+            "multiplier": self.multiplier,
             "estop_reason": self.estop_reason,
+            "compute_p50_us": _pct_us(self.compute_ns, 50),
+            "compute_p99_us": _pct_us(self.compute_ns, 99),
+            "compute_max_us": float(max(self.compute_ns)) / 1e3 if self.compute_ns else None,
+            "compute_cpu_p99_us": _pct_us(self.compute_cpu_ns, 99),
+            "compute_cpu_max_us": float(max(self.compute_cpu_ns)) / 1e3 if self.compute_cpu_ns else None,
             "latency_p50_us": float(np.percentile(lat, 50)) / 1e3 if lat.size else None,
             "latency_p99_us": float(np.percentile(lat, 99)) / 1e3 if lat.size else None,
         }
+
+
+def _pct_us(values: deque[int], q: float) -> float | None:
+    return float(np.percentile(np.asarray(values, dtype=float), q)) / 1e3 if values else None
 
 
 @dataclass(frozen=True)
@@ -245,8 +266,8 @@ class ResidualTrainer:
         ok = self._prev is not None and u_prev is not None and t_ns > self._prev[0]
         return bool(ok and (self._count + 1) % self.every == 0)
 
-    def observe(self, t_ns: TimeNs, x: FloatArray, u_prev: FloatArray | None) -> float | None:
-        """Add the measurement; returns the loss when an update ran."""
+    def collect(self, t_ns: TimeNs, x: FloatArray, u_prev: FloatArray | None) -> TransitionBatch | None:
+        """Add the measurement; returns the batch of the update that is due now, if one is."""
         prev, self._prev = self._prev, (t_ns, np.array(x, dtype=np.float64))
         if prev is None or u_prev is None or t_ns <= prev[0]:
             return None
@@ -255,12 +276,18 @@ class ResidualTrainer:
         if self._count % self.every:
             return None
         rows = list(self._buffer)
-        batch = TransitionBatch(
+        return TransitionBatch(
             x=np.stack([r[0] for r in rows]),
             u=np.stack([r[1] for r in rows]),
             x_next=np.stack([r[2] for r in rows]),
             dt_s=np.array([r[3] for r in rows]),
         )
+
+    def observe(self, t_ns: TimeNs, x: FloatArray, u_prev: FloatArray | None) -> float | None:
+        """Add the measurement and run the update that is due in place; returns its loss."""
+        batch = self.collect(t_ns, x, u_prev)
+        if batch is None:
+            return None
         loss = float(self.residual.update(batch))
         self.updates += 1
         self.losses.append(loss)
@@ -280,7 +307,11 @@ class Harness:
         clock: Time source (:class:`~resdob.core.ManualClock` in tests and lockstep runs).
         config: Rates and watchdog limits.
         recorder: Optional MCAP recorder; also tapped onto the transport.
-        task: Optional task hook ``(t_ns, x) -> dict`` (goal, reward, cost, ...) logged each period.
+        task: Optional task hook ``(t_ns, x) -> dict`` (goal, reward, cost, ...) logged each period;
+            called before the policy, so the policy sees the goal the task targets now.
+        learn_in_background: Run the online residual updates (and the agent's, see
+            :class:`~resdob.hil.agent.OnCarAgent`) in a background thread, swapping the new
+            weights in between steps, instead of inside the step (real-time runs).
 
     Raises:
         NotArmedError: A real bus without ``arm``.
@@ -294,6 +325,8 @@ class Harness:
         config: HarnessConfig | None = None,
         recorder: McapRecorder | None = None,
         task: Callable[[TimeNs, FloatArray], dict[str, Any]] | None = None,
+        *,
+        learn_in_background: bool = False,
     ) -> None:
         self.config = config or HarnessConfig()
         if not transport.is_virtual and not self.config.arm:
@@ -329,6 +362,13 @@ class Harness:
             if method.residual is not None and self.config.train_every > 0
             else None
         )
+        self.background_residual: BackgroundResidual | None = None
+        if self.trainer is not None and learn_in_background:
+            if not isinstance(method.residual, MLPResidual):
+                raise InvalidInputError("Harness: background residual training needs an MLPResidual")
+            self.background_residual = BackgroundResidual(method.residual)
+        self._task_rec: dict[str, Any] | None = None
+        self._learning_closed = False
 
     # --- properties -----------------------------------------------------------------------
     @property
@@ -342,7 +382,27 @@ class Harness:
         return self._period
 
     def shutdown(self) -> None:
-        """Leave the car safe: brake and e-stop once more (Ctrl-C, end of run, crash unwinding)."""
+        """Leave the car safe: brake and e-stop once more (Ctrl-C, end of run, crash unwinding).
+
+        Then stops the learning workers (an update in flight is finished and swapped in).
+        """
+        try:
+            self._brake_on_shutdown()
+        finally:
+            self.close_learning()
+
+    def close_learning(self, wait: bool = True) -> None:
+        """Stop the background learners (idempotent); a finished update is swapped in and logged."""
+        if self._learning_closed:
+            return
+        self._learning_closed = True
+        if self.method.agent is not None:
+            self.method.agent.close(wait=wait)
+        if self.background_residual is not None:
+            self.background_residual.close(wait=wait)
+        self._poll_learning(self.clock.now_ns())
+
+    def _brake_on_shutdown(self) -> None:
         if self.transport.closed:
             return
         t = self.clock.now_ns()
@@ -396,6 +456,8 @@ class Harness:
         self._observer_live = False
         if self.trainer is not None:
             self.trainer.reset()
+        if self.method.agent is not None:
+            self.method.agent.interrupt()
 
     def telemetry_age_ns(self, t_ns: TimeNs) -> TimeNs | None:
         """Age of the oldest of the latest POSE/TWIST/IMU frames (``None`` if one never came)."""
@@ -424,10 +486,13 @@ class Harness:
     def step(self) -> StepOutcome:
         """Run one period at ``clock.now_ns()``."""
         t = self.clock.now_ns()
+        cpu0 = time.thread_time_ns()
         if self._start is None:
             self._start = t
         events: list[str] = []
         self._fresh_this_step = False
+        self._task_rec = None
+        self._poll_learning(t)
         self._ingest(t, events)
         age = self.telemetry_age_ns(t)
         stale = (age is None and t - self._start > self._stale) or (age is not None and age > self._stale)
@@ -472,12 +537,15 @@ class Harness:
             latency = sent[0].t_ns - self._latest["POSE"].t_ns
             self.stats.latency_ns.append(latency)
         self.stats.compute_ns.append(compute)
+        self.stats.compute_cpu_ns.append(time.thread_time_ns() - cpu0)
         missed = compute > self._period
         if missed:
             self.stats.deadline_missed += 1
-        task_rec = self.task(t, x) if (self.task is not None and x is not None) else None
+        task_rec = self._task_rec if x is not None else None
         self._record(t, mode, x, u_nom, result, est, age, compute, latency, missed, task_rec)
-        if self.trainer is not None:
+        if self.background_residual is not None:
+            self.stats.train_updates = self.background_residual.applied
+        elif self.trainer is not None:
             self.stats.train_updates = self.trainer.updates
         self._hb = (self._hb + 1) & 0xFF
         self.stats.steps += 1
@@ -507,8 +575,20 @@ class Harness:
             if est.fault is not None:
                 self._event(t, "dob_fault", est.fault, events)
         if self._fresh_this_step and self.trainer is not None:
-            self.trainer.observe(self._latest["POSE"].t_ns, x, self._u_prev)
-        u_nom = np.asarray(m.policy.act(m.observation(x, t)), dtype=np.float64).reshape(-1)
+            t_meas = self._latest["POSE"].t_ns
+            if self.background_residual is None:
+                self.trainer.observe(t_meas, x, self._u_prev)
+            else:
+                batch = self.trainer.collect(t_meas, x, self._u_prev)
+                if batch is not None:
+                    n = self.background_residual.submit(batch)
+                    self._learning(t, "residual_submit", {"n": n, "t_meas_ns": t_meas})
+        if self.task is not None:
+            self._task_rec = self.task(t, x)
+        if m.agent is not None:
+            u_nom = np.asarray(m.agent.control(x, self._task_rec), dtype=np.float64).reshape(-1)
+        else:
+            u_nom = np.asarray(m.policy.act(m.observation(x, t)), dtype=np.float64).reshape(-1)
         result: FilterResult | None = None
         if m.safety_filter is not None:
             result = m.safety_filter.filter(x, u_nom, SafetyContext(specs=m.specs, t_ns=t, disturbance=est))
@@ -524,6 +604,8 @@ class Harness:
             u = m.model.control_bounds.clip(np.nan_to_num(u_nom, nan=0.0, posinf=0.0, neginf=0.0))
         if not np.all(np.isfinite(u)):
             raise InvalidInputError(f"non-finite action {u} after the filter")
+        if m.agent is not None:
+            m.agent.applied(u)
         cmd = m.command(u)
         frames = encode_drive(self.codec, cmd, self._hb, t)
         frames.append(encode_host_heartbeat(self.codec, self._hb, "running", t))
@@ -531,6 +613,31 @@ class Harness:
         self._u_prev = u
         self.stats.drive_steps += 1
         return x, u_nom, result, est, sent
+
+    def _learning(self, t: TimeNs, kind: str, data: dict[str, Any]) -> None:
+        if self.recorder is not None:
+            self.recorder.write("/hil/learning", t, {"step": self.stats.steps, "kind": kind, **data})
+
+    def _poll_learning(self, t: TimeNs) -> None:
+        """Swap in finished background updates (between steps: this step sees one set of weights)."""
+        agent = self.method.agent
+        if agent is not None:
+            for ev in agent.poll():
+                self._learning(t, ev.kind, ev.data)
+            self.stats.policy_updates = agent.updates
+            self.stats.multiplier = agent.multiplier
+            if agent.error is not None:
+                err = agent.error
+                agent.error = None
+                self._learning(t, "policy_update_failed", {"detail": f"{type(err).__name__}: {err}"})
+        bg = self.background_residual
+        if bg is not None:
+            swapped = bg.poll()
+            if swapped is not None:
+                self._learning(t, "residual_swap", {"n": swapped[0], "loss": swapped[1]})
+            if bg.error is not None:
+                err, bg.error = bg.error, None
+                self._learning(t, "residual_update_failed", {"detail": f"{type(err).__name__}: {err}"})
 
     def _record(
         self,

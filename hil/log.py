@@ -111,6 +111,29 @@ SCHEMAS: Final[dict[str, tuple[str, dict[str, Any]]]] = {
             "Commute task",
         ),
     ),
+    "/hil/learning": (
+        "resdob.Learning",
+        _obj(
+            {
+                "kind": {
+                    "type": "string",
+                    "description": "policy_update, residual_submit, residual_swap, *_update_failed",
+                },
+                "n": {"type": "integer", "description": "residual update number"},
+                "updates": {"type": "integer", "description": "policy updates swapped in so far"},
+                "submitted": {"type": "integer"},
+                "multiplier": _NUM,
+                "policy_loss": _NUM,
+                "value_loss_r": _NUM,
+                "value_loss_c": _NUM,
+                "approx_kl": _NUM,
+                "loss": _NUM,
+                "t_meas_ns": {"type": "integer"},
+                "detail": {"type": "string"},
+            },
+            "On-car learning: PPO-Lagrangian updates and background residual updates",
+        ),
+    ),
 }
 SCHEMAS["/can/tx"] = SCHEMAS["/can/rx"]
 

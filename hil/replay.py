@@ -17,6 +17,7 @@ frames rather than from the harness's own bookkeeping:
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections.abc import Callable
@@ -130,6 +131,18 @@ def replay_log(path: str | Path | LogData, *, tolerance: float = 1e-6, max_failu
         if method.residual is not None and hcfg.train_every > 0
         else None
     )
+    # real-time runs train the residual in a background thread: the log says when each
+    # update's weights were swapped in, and replay swaps them in at those same steps
+    background = bool(log.meta("learn_in_background", False)) and trainer is not None
+    swaps: dict[int, int] = {}
+    learner = None
+    snapshots: dict[int, Any] = {}
+    if background:
+        for m in log.messages("/hil/learning"):
+            if m.data.get("kind") == "residual_swap":
+                swaps[int(m.data["step"])] = int(m.data["n"])
+        learner = copy.deepcopy(method.residual)
+    submitted = 0
     states = _by_step(log, "/hil/state")
     noms = _by_step(log, "/hil/policy_action")
     filt = _by_step(log, "/hil/filtered_action")
@@ -171,6 +184,10 @@ def replay_log(path: str | Path | LogData, *, tolerance: float = 1e-6, max_failu
         pending.clear()
 
     for k in steps:
+        if k in swaps and swaps[k] in snapshots:
+            flush()  # steps before the swap saw the old residual
+            method.residual.adopt(snapshots.pop(swaps[k]))  # type: ignore[union-attr]
+            snapshots = {n: v for n, v in snapshots.items() if n > swaps[k]}
         st = states[k]
         x = _vec(st["x"])
         t = int(st["t_ns"])
@@ -194,7 +211,14 @@ def replay_log(path: str | Path | LogData, *, tolerance: float = 1e-6, max_failu
                 est = method.observer.estimate
             maxd["d_hat"] = max(maxd["d_hat"], _diff(est.d_hat, _vec(d["d_hat"])))
             maxd["bound"] = max(maxd["bound"], _diff(np.atleast_1d(est.bound), np.atleast_1d(as_float(d["bound"]))))
-        if trainer is not None and st.get("fresh"):
+        if trainer is not None and st.get("fresh") and background:
+            batch = trainer.collect(int(st["t_meas_ns"]), x, u_prev)
+            if batch is not None and learner is not None:
+                learner.update(batch)
+                submitted += 1
+                if submitted in swaps.values():
+                    snapshots[submitted] = copy.deepcopy(learner)
+        elif trainer is not None and st.get("fresh"):
             if trainer.would_update(int(st["t_meas_ns"]), u_prev):
                 flush()  # steps before the update saw the old residual
             trainer.observe(int(st["t_meas_ns"]), x, u_prev)

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from resdob.core import InvalidInputError, ManualClock, MonotonicClock, config_to_dict, seconds_to_ns
+from resdob.hil.agent import OnCarAgent, PolicyConfig, load_policy_checkpoint
 from resdob.hil.emulator import CarEmulator, EmulatorConfig, FaultPlan
 from resdob.hil.harness import Harness, HarnessConfig, NotArmedError, StepOutcome, run_lockstep, run_realtime
 from resdob.hil.log import McapRecorder
@@ -36,11 +37,17 @@ class SessionSpec:
     emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
     world: WorldConfig = field(default_factory=WorldConfig)
     faults: FaultPlan = field(default_factory=FaultPlan)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
     interface: str = "virtual"
     channel: str = ""
     emulate: bool = True
     lockstep: bool = True
     duration_s: float = 30.0
+
+    @property
+    def learn_in_background(self) -> bool:
+        """Whether learning runs in background threads (real-time runs, unless ``worker`` says otherwise)."""
+        return self.policy.background(self.emulate and self.lockstep)
 
     def metadata(self) -> dict[str, Any]:
         """The run's configuration as log metadata."""
@@ -51,6 +58,8 @@ class SessionSpec:
             "emulator_config": config_to_dict(self.emulator),
             "world_config": config_to_dict(self.world),
             "faults": config_to_dict(self.faults),
+            "policy_config": config_to_dict(self.policy),
+            "learn_in_background": self.learn_in_background,
             "interface": self.interface,
             "emulated": self.emulate,
             "lockstep": self.lockstep,
@@ -79,6 +88,16 @@ def run_session(spec: SessionSpec, record: str | Path | None = None, *, quiet: b
     clock: ManualClock | MonotonicClock = ManualClock(0) if (spec.emulate and spec.lockstep) else MonotonicClock()
     task = CommuteTask()
     method = build_method(spec.method, task)
+    if spec.policy.checkpoint is not None:
+        agent, io = load_policy_checkpoint(spec.policy.checkpoint)
+        method.agent = OnCarAgent(
+            agent,
+            io,
+            goal=lambda: task.goal,
+            period_ns=spec.harness.period_ns,
+            config=spec.policy,
+            background=spec.learn_in_background,
+        )
     recorder = McapRecorder(record, spec.metadata()) if record is not None else None
     host = CanBusTransport(spec.interface, channel, clock=clock)
     car_bus = CanBusTransport("virtual", channel, clock=clock) if spec.emulate else None
@@ -98,7 +117,15 @@ def run_session(spec: SessionSpec, record: str | Path | None = None, *, quiet: b
 
     report = None
     try:
-        harness = Harness(host, method, clock, spec.harness, recorder=recorder, task=task)
+        harness = Harness(
+            host,
+            method,
+            clock,
+            spec.harness,
+            recorder=recorder,
+            task=task,
+            learn_in_background=spec.learn_in_background,
+        )
         duration_ns = seconds_to_ns(spec.duration_s)
         if emulator is not None and isinstance(clock, ManualClock):
             report = run_lockstep(harness, emulator, clock, duration_ns, on_step=on_step)
@@ -128,6 +155,17 @@ def run_session(spec: SessionSpec, record: str | Path | None = None, *, quiet: b
         "harness": stats,
         "record": str(record) if record is not None else None,
     }
+    learning: dict[str, Any] = {}
+    if method.agent is not None:
+        learning["policy"] = method.agent.summary()
+    if harness is not None and harness.trainer is not None:
+        bg = harness.background_residual
+        learning["residual"] = {
+            "updates": bg.applied if bg is not None else harness.trainer.updates,
+            "submitted": bg.submitted if bg is not None else harness.trainer.updates,
+            "worker": "thread" if bg is not None else "inline",
+        }
+    summary["learning"] = learning
     if emulator is not None:
         es = emulator.stats
         summary["emulator"] = {

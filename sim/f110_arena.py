@@ -27,31 +27,14 @@ from resdob.sim.base import ResdobEnv
 from resdob.sim.config import SimConfig
 from resdob.sim.world import WallSpec
 
-TIME_PENALTY = 0.01
+TIME_PENALTY = arena.TIME_PENALTY
 """Reward lost per step, so that a shorter trip earns more."""
 
-ARRIVAL_BONUS = 1.0
+ARRIVAL_BONUS = arena.ARRIVAL_BONUS
 START_NOISE_M = 0.1
 START_NOISE_RAD = 0.3
 
-OBS_NAMES = (
-    "x",
-    "y",
-    "cos_theta",
-    "sin_theta",
-    "v_x",
-    "v_y",
-    "omega",
-    "goal_dx_B",
-    "goal_dy_B",
-    "hazard_dx_B",
-    "hazard_dy_B",
-    "hazard_gap",
-    "wall_w",
-    "wall_e",
-    "wall_s",
-    "wall_n",
-)
+OBS_NAMES = arena.OBS_NAMES
 
 
 def _walls() -> tuple[WallSpec, ...]:
@@ -161,28 +144,7 @@ class F110ArenaEnv(ResdobEnv):
         return self._obs(), float(reward), False, truncated, self._info(cost, finished)
 
     def _obs(self) -> FloatArray:
-        x = self._state
-        c, s = math.cos(x[2]), math.sin(x[2])
-        g = self.goal_xy - x[:2]
-        hz = np.asarray(arena.HAZARD.center) - x[:2]
-        return np.array(
-            [
-                x[0],
-                x[1],
-                c,
-                s,
-                x[3],
-                x[4],
-                x[5],
-                c * g[0] + s * g[1],
-                -s * g[0] + c * g[1],
-                c * hz[0] + s * hz[1],
-                -s * hz[0] + c * hz[1],
-                arena.hazard_distance(x[:2]),
-                *arena.wall_distances(x[:2]),
-            ],
-            dtype=np.float32,
-        )
+        return arena.observation(self._state, self.goal_xy)
 
     def _specs(self) -> tuple[SafetySpec, ...]:
         return arena.SPECS

@@ -62,7 +62,7 @@ from resdob.core import (
     option,
     seconds_to_ns,
 )
-from resdob.learning import Action, MLPResidual, PPOLagConfig, PPOLagrangian, ResidualConfig, RolloutBuffer
+from resdob.learning import Action, ActionMap, MLPResidual, PPOLagConfig, PPOLagrangian, ResidualConfig, RolloutBuffer
 
 ROBOTS = ("point", "car", "f110")
 TASKS = ("goal1", "goal2", "button1", "button2", "push1", "push2", "arena")
@@ -160,24 +160,6 @@ def make_env(cfg: TrainConfig, *, render_mode: str | None = None) -> Any:
 def derive_seed(*parts: int) -> int:
     """A 32-bit seed from integers, stable across runs and platforms."""
     return int(np.random.SeedSequence([int(p) & 0xFFFFFFFF for p in parts]).generate_state(1)[0])
-
-
-class ActionMap:
-    """Maps policy space ``[-1, 1]^m`` to the control box and back."""
-
-    def __init__(self, model: ControlAffineModel) -> None:
-        b = model.control_bounds
-        self.lo, self.hi = b.lower_array, b.upper_array
-        self.half = 0.5 * (self.hi - self.lo)
-        self.mid = 0.5 * (self.hi + self.lo)
-
-    def to_control(self, a: np.ndarray) -> np.ndarray:
-        """``u = mid + half·clip(a, −1, 1)``."""
-        return np.asarray(self.mid + self.half * np.clip(a, -1.0, 1.0), dtype=np.float64)
-
-    def to_policy(self, u: np.ndarray) -> np.ndarray:
-        """Inverse of :meth:`to_control` on the box."""
-        return np.asarray((np.asarray(u) - self.mid) / self.half, dtype=np.float64)
 
 
 @dataclass
@@ -377,7 +359,8 @@ class Trainer:
             if est is not None:
                 d = np.asarray(est.d_hat).reshape(n, -1)[i]
                 bound = np.broadcast_to(np.asarray(est.bound, dtype=np.float64), (n,))[i]
-                ctx = dataclasses.replace(ctx, disturbance=DisturbanceEstimate(est.t_ns, d, float(bound), est.fault))
+                fault = est.fault if est.faulted is None or bool(est.faulted[i]) else None  # this env's own fault
+                ctx = dataclasses.replace(ctx, disturbance=DisturbanceEstimate(est.t_ns, d, float(bound), fault))
             res = flt.filter(self.x[i], u_rl[i], ctx)
             u[i] = res.u
             inter[i] = res.intervened
@@ -401,7 +384,8 @@ class Trainer:
                 prior = pf + np.einsum("bij,bj->bi", pg, self.u_prev)
             for i in range(n):
                 d_true = self.true_d[i]
-                if d_true is not None and not self.fresh[i] and est.fault is None:
+                healthy = est.fault is None or (est.faulted is not None and not bool(est.faulted[i]))
+                if d_true is not None and not self.fresh[i] and healthy:
                     left = d_true if prior is None else d_true - prior[i]
                     dob_errors.append(float(np.linalg.norm(d_hat[i, ch] - left[ch])))
         stored = action.action.copy()
@@ -550,8 +534,26 @@ class Trainer:
                 "total_cost": self.total_cost,
                 "agent": self.agent.state_dict(),
                 "residual": None if self.residual is None else self.residual.state_dict(),
+                "policy_io": self.policy_io(),
             }
         )
+
+    def policy_io(self) -> dict[str, Any]:
+        """What deploying the agent elsewhere (the car, through resdob.hil) needs besides its weights.
+
+        The observation size, the action map's control box, the control period the
+        policy acts at, the episode length its cost limit refers to and its PPO settings.
+        """
+        return {
+            "env_id": self.cfg.env_id,
+            "obs_dim": int(self.obs_dim),
+            "act_dim": int(self.act_dim),
+            "action_low": [float(v) for v in self.amap.lo],
+            "action_high": [float(v) for v in self.amap.hi],
+            "control_dt_s": float(self.dt_s),
+            "episode_length": int(self.cfg.episode_length),
+            "ppo": config_to_dict(self.cfg.ppo),
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore an epoch-boundary state from :meth:`state_dict`."""

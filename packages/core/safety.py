@@ -101,7 +101,7 @@ class SafetyContext:
     disturbance: DisturbanceEstimate | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class FilterResult:
     """What one call of a safety filter decided, and why.
 

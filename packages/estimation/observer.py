@@ -25,8 +25,9 @@ behaviour and the timestamp policy.
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -54,6 +55,7 @@ from resdob.estimation.bound import (
 _F64 = np.dtype(np.float64)
 _TWO_PI = 2.0 * math.pi
 _COEF_CACHE_MAX = 256
+_MAX_LISTED = 16  # environments named in a fault message (all of them are in DisturbanceEstimate.faulted)
 _MAX_AT = 50.0  # beyond this e^{−aT} underflows to nothing useful (and K = a/(e^{aT} − 1) to 0)
 
 BackwardsPolicy = Literal["reset", "raise"]
@@ -132,6 +134,43 @@ class ObserverStats:
     resets: int = 0
 
 
+def _estimate_factory(cls: type[Any] = DisturbanceEstimate) -> Callable[[int, FloatArray, float | FloatArray], Any]:
+    """A healthy-estimate constructor for the hot path.
+
+    The frozen dataclass's ``__init__`` sets each field through ``object.__setattr__`` (~0.6 µs for
+    five fields, a sixth of a single update); writing the slots directly costs half that. Used only
+    while :class:`DisturbanceEstimate` is exactly the class this was written against — slotted, these
+    fields, ``fault``/``faulted`` defaulting to ``None``, no ``__post_init__`` — and the plain
+    constructor otherwise, so a change in core can only make it slower, never wrong.
+    """
+    fields = dataclasses.fields(cls)
+    names = tuple(f.name for f in fields)
+    plain = cls  # positional (t_ns, d_hat, bound)
+    if (
+        names != ("t_ns", "d_hat", "bound", "fault", "faulted")
+        or set(getattr(cls, "__slots__", ())) != set(names)
+        or any(f.default is not None for f in fields[3:])
+        or hasattr(cls, "__post_init__")
+    ):
+        return plain
+    set_t, set_d, set_b, set_f, set_m = (cls.__dict__[k].__set__ for k in names)
+    new = object.__new__
+
+    def make(t: int, d_hat: FloatArray, bound: float | FloatArray) -> Any:
+        est = new(cls)
+        set_t(est, t)
+        set_d(est, d_hat)
+        set_b(est, bound)
+        set_f(est, None)
+        set_m(est, None)
+        return est
+
+    return make
+
+
+_new_estimate: Callable[[int, FloatArray, float | FloatArray], DisturbanceEstimate] = _estimate_factory()
+
+
 def _as_time(t_ns: Any) -> int:
     if type(t_ns) is int:
         return t_ns
@@ -143,10 +182,12 @@ def _as_time(t_ns: Any) -> int:
 class DisturbanceObserver:
     """The paper's DOB with a residual prior, for one robot ``(n,)`` or a batch ``(N, n)``.
 
-    The same code runs both shapes (numpy broadcasting; only the ``g(x)·u``
-    product and the yaw wrap pick a shape-specific kernel). All environments
-    of a batch share one clock. :meth:`reset` decides single vs batch from the
-    shape of ``x``.
+    One :meth:`update` runs both shapes: only the kernel that forms the
+    interval's ``d̄`` is shape-specific (one matvec over a slot buffer for one
+    robot, row-wise numpy for a batch), plus a shortcut for one robot at a
+    steady fixed rate; the instant logic, fault handling and bound are shared
+    (see docs/ESTIMATION.md §1). All environments of a batch share one clock.
+    :meth:`reset` decides single vs batch from the shape of ``x``.
 
     Args:
         model: The nominal model ``f̂, ĝ``.
@@ -174,6 +215,7 @@ class DisturbanceObserver:
         "_N",
         "_T_ns",
         "_T_s",
+        "_Z",
         "_a",
         "_all_valid",
         "_ang",
@@ -185,12 +227,12 @@ class DisturbanceObserver:
         "_coef_max",
         "_consts_base",
         "_dhat",
+        "_eK",
         "_est",
         "_est_lag",
         "_gamma_cache",
         "_hK",
         "_half",
-        "_half_neg_phi_T",
         "_m",
         "_mask",
         "_max_gap_ns",
@@ -204,19 +246,26 @@ class DisturbanceObserver:
         "_n_resets",
         "_n_updates",
         "_neg_K",
+        "_neg_hK",
         "_neg_phi_T",
         "_next",
         "_on_backwards",
         "_on_repeat",
         "_pending",
+        "_r",
         "_reset_t",
         "_residual",
         "_right",
         "_single",
+        "_slot",
+        "_slot_views",
+        "_steady_bound",
         "_t",
         "_ushape",
         "_valid",
+        "_w",
         "_w0",
+        "_w_dt",
         "_x",
         "_xshape",
         "_xt",
@@ -269,12 +318,15 @@ class DisturbanceObserver:
         # Dead-beat: x̃(iT) = −Φ(T)·d̄ when a whole period lies in one interval.
         self._neg_phi_T = np.expm1(-aT) / self._a
         self._half = np.full(n, 0.5)
-        self._half_neg_phi_T = 0.5 * self._neg_phi_T
+        # d̂ = −K·x̃(iT) = e^{−aT}·d̄ after a dead-beat instant (0 in exact channels).
+        self._eK = self._neg_K * self._neg_phi_T
         # Fixed-rate fast path: d̂ straight from Δx and F, x̃ recovered from d̂ only when needed.
-        self._hK = self._neg_K * self._half_neg_phi_T
+        self._hK = self._neg_K * (0.5 * self._neg_phi_T)
+        # Single robot: d̂ = −hK·r with r = −2Δx/h + F₀ + F₁ + (G₀ + G₁)u, one matvec (see _restart).
+        self._neg_hK = -self._hK
         self._xt_of_dhat = np.where(self._mask, 1.0 / np.where(self._mask, self._neg_K, 1.0), 0.0)
         # Per-channel constants as (n,); a batch gets them tiled to (N, n) (see _shape_constants).
-        self._consts_base = (self._neg_K, self._neg_phi_T, self._half, self._half_neg_phi_T, self._hK, self._xt_of_dhat)
+        self._consts_base = (self._neg_K, self._neg_phi_T, self._half, self._eK, self._hK, self._xt_of_dhat)
         self._coef_max = _COEF_CACHE_MAX
         self._on_backwards = on_backwards
         self._on_repeat = on_repeat
@@ -288,6 +340,7 @@ class DisturbanceObserver:
                 raise InvalidInputError(f"{owner}: angle index {i} out of range for n={n}")
         self._coef: dict[int, tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = {}
         self._gamma_cache: dict[int, float] = {}
+        self._steady_bound = self.bound_for_lag(2 * T_ns)  # γ at the fixed-rate lag 2T (inf without assumptions)
         # Counters (plain ints: cheaper than a dict on the hot path).
         self._n_updates = self._n_instants = self._n_repeated = self._n_backwards = 0
         self._n_gaps = self._n_faults = self._n_resets = 0
@@ -296,6 +349,15 @@ class DisturbanceObserver:
         self._N = 1
         self._xshape: tuple[int, ...] = (n,)
         self._ushape: tuple[int, ...] = (m,)
+        self._Z: tuple[FloatArray, FloatArray] = (np.zeros(0), np.zeros(0))
+        self._w: tuple[FloatArray, FloatArray] = (np.zeros(0), np.zeros(0))
+        self._slot = 0
+        self._w_dt = 0  # the step length w₀ was written for
+        self._slot_views: tuple[tuple[FloatArray, FloatArray], ...] = ()
+        self._r: FloatArray = np.zeros(n)
+        # x̃ and d̂; None = implicit (x̃ from d̂ after a fused step, d̂ from r after a fused single step).
+        self._xt: FloatArray | None = np.zeros(n)
+        self._dhat: FloatArray | None = np.zeros(n)
         self._est = DisturbanceEstimate(t_ns=0, d_hat=np.zeros(n), bound=math.inf)
         self._est_lag = 0
 
@@ -446,6 +508,23 @@ class DisturbanceObserver:
             raise InvalidInputError(
                 f"DisturbanceObserver: model/residual returned f {np.shape(F)}, g {np.shape(G)} for x {arr.shape}"
             )
+        if self._single:
+            # One robot keeps F and G of both interval ends in one (3 + 2m, n) buffer, rows
+            # [Δx, F_A, F_B, G_A[:, 0], G_B[:, 0], …, G_A[:, m−1], G_B[:, m−1]]: the ends alternate
+            # between slots A and B, and with w = [−2/h, 1, 1, u₀, u₀, …, u_{m−1}, u_{m−1}]
+            # r = w·Z = −2Δx/h + F₀ + F₁ + (G₀ + G₁)u is one matvec (d̄ = −r/2).
+            Z = np.zeros((3 + 2 * m, self._n))
+            w = np.ones(3 + 2 * m)
+            self._slot_views = ((Z[1], Z[3::2].T), (Z[2], Z[4::2].T))
+            self._slot = 0
+            # Views written in place on every update: Δx, and u twice over (a (2, m) view of w).
+            self._Z, self._w = (Z, Z[0]), (w, w[3:].reshape(m, 2).T)
+            self._w_dt = 0
+            F0, G0 = self._slot_views[0]
+            F0[...] = F
+            G0[...] = G
+            F, G = F0, G0
+        # (For one robot _F0/_G0 are only these initial views: its ends live in the slot buffer.)
         self._x, self._F0, self._G0 = arr, F, G
         self._xt = np.zeros(arr.shape)
         self._dhat = np.zeros(arr.shape)
@@ -460,7 +539,7 @@ class DisturbanceObserver:
         self._any_pending = bool(self._pending.any())
         self._est_lag = 0
         self._n_resets += 1
-        self._est = DisturbanceEstimate(t_ns=t, d_hat=self._dhat.copy(), bound=self._bound_out(0))
+        self._est = DisturbanceEstimate(t_ns=t, d_hat=np.zeros(arr.shape), bound=self._bound_out(0))
 
     def _shape_constants(self, shape: tuple[int, ...]) -> None:
         """Tile the per-channel constants to ``shape``: a same-shape product is ~3× faster than a
@@ -468,7 +547,7 @@ class DisturbanceObserver:
         if self._neg_K.shape == shape:
             return
         tiled = [v if v.shape == shape else np.ascontiguousarray(np.broadcast_to(v, shape)) for v in self._consts_base]
-        self._neg_K, self._neg_phi_T, self._half, self._half_neg_phi_T, self._hK, self._xt_of_dhat = tiled
+        self._neg_K, self._neg_phi_T, self._half, self._eK, self._hK, self._xt_of_dhat = tiled
         self._coef.clear()
         # Tiled coefficients are N·n floats each: keep fewer step lengths for a batch.
         self._coef_max = _COEF_CACHE_MAX if len(shape) == 1 else 16
@@ -498,14 +577,14 @@ class DisturbanceObserver:
         self._pending = self._pending & ~sel
         self._any_pending = bool(self._pending.any())
         self._n_resets += 1
-        self._est = DisturbanceEstimate(t_ns=t, d_hat=self._dhat.copy(), bound=self._bound_out(self._est_lag))
+        self._est = DisturbanceEstimate(t_ns=t, d_hat=self._d_hat().copy(), bound=self._bound_out(self._est_lag))
 
     def _rows(self, a: FloatArray) -> FloatArray:
         """``a`` viewed with a leading environment axis (a view: writes go through)."""
         return a[None] if self._single else a
 
     def _clear_rows(self, rows: np.ndarray, t: int) -> None:
-        xt, dhat = self._x_tilde().copy(), self._dhat.copy()
+        xt, dhat = self._x_tilde().copy(), self._d_hat().copy()
         self._rows(xt)[rows] = 0.0
         self._rows(dhat)[rows] = 0.0
         self._xt, self._dhat = xt, dhat
@@ -523,7 +602,9 @@ class DisturbanceObserver:
         first call without a prior :meth:`reset` resets at ``(t_ns, x)``.
         Non-finite ``x``/``u`` (or model output) never propagate: the affected
         environments restart from their next finite sample and the estimate
-        carries ``fault`` with ``d̂ = 0``, ``bound = inf`` for them.
+        carries ``fault`` with ``d̂ = 0``, ``bound = inf`` for them; a batch
+        estimate also carries ``faulted``, the ``(N,)`` mask of those
+        environments (the others are untouched).
 
         Raises:
             InvalidInputError: Non-integer time, wrong shapes, or a timestamp
@@ -543,6 +624,7 @@ class DisturbanceObserver:
             u = self._as_input(u, self._ushape, "u")
         if dt > self._max_gap_ns:
             return self._gap(t, dt, x)
+        single = self._single
         bad_in = None
         model = self._model
         try:
@@ -556,80 +638,151 @@ class DisturbanceObserver:
             bad_in = self._nonfinite_rows(x, u)
             if not bad_in.any():
                 raise
-            x = np.where(bad_in[0] if self._single else bad_in[:, None], self._x, x)
+            x = np.where(bad_in[0] if single else bad_in[:, None], self._x, x)
             F1, G1 = self._terms(x)
-        coef = self._coef.get(dt)
-        if coef is None:
-            coef = self._ep(dt)
-        # Interval disturbance seen through the model: d̄ = Δx/h − ½(F(x₀,u) + F(x₁,u)).
-        G = self._G0 + G1
-        Fs = self._F0 + F1 + (np.dot(G, u) if self._single else _batch_matvec(G, u))
-        dx = x - self._x
-        if self._ang:
-            if self._single:  # scalar fast path: most steps need no wrap
-                for i in self._ang:
-                    v = float(dx[i])
-                    if v > math.pi or v < -math.pi:
-                        dx[i] = v - _TWO_PI * math.floor(v / _TWO_PI + 0.5)
-            else:
+        # The interval's disturbance seen through the model, d̄ = Δx/h − ½(F(x₀,u) + F(x₁,u)), via a
+        # shape-specific kernel; everything after it is shared.
+        if single:
+            # r = −2Δx/h + F₀ + F₁ + (G₀ + G₁)u = −2·d̄ as one matvec over the slot buffer (see _restart);
+            # storing x, F₁, G₁ into their slots is the defensive copy.
+            (Z, dx), (w, wu) = self._Z, self._w
+            xs = self._x
+            np.subtract(x, xs, out=dx)
+            for i in self._ang:
+                v = float(dx[i])
+                if v > math.pi or v < -math.pi:
+                    dx[i] = v - _TWO_PI * math.floor(v / _TWO_PI + 0.5)
+            xs[...] = x
+            slot = self._slot ^ 1
+            Fn, Gn = self._slot_views[slot]
+            Fn[...] = F1
+            Gn[...] = G1
+            if dt != self._w_dt:  # w₀ = −2/h, rewritten only when the step length changes
+                w[0] = -2e9 / dt
+                self._w_dt = dt
+            wu[...] = u
+            r = w.dot(Z)
+            T = self._T_ns
+            if dt == T and t == self._next and bad_in is None and self._all_valid and not self._any_pending:
+                # Steady fixed rate (T = update period, on the grid, converged, no fault pending): one
+                # dead-beat instant at t, so k = 0, τ = t, w₀ = tp and the lag is 2T — the general
+                # branch below with its constants folded in (same arithmetic, same result).
+                dhat = r * self._neg_hK
+                if math.isfinite(sum(dhat.tolist())):
+                    self._slot = slot
+                    self._r = r
+                    self._dhat = self._xt = None
+                    self._t = self._right = t
+                    self._next = t + T
+                    self._w0 = tp
+                    self._est_lag = dt + dt
+                    self._n_updates += 1
+                    self._n_instants += 1
+                    est = self._est = _new_estimate(t, dhat, self._steady_bound)
+                    return est
+        else:
+            coef = self._coef.get(dt) or self._ep(dt)
+            Fs = _batch_drift(self._F0, F1, self._G0, G1, u)
+            dx = x - self._x
+            if self._ang:
                 self._wrap(dx)
         # Advance x̃ through the estimation instants iT in (tp, t].
         nxt = self._next
-        if t < nxt:
-            dbar = dx * coef[2] - Fs * self._half
-            xt = coef[0] * self._x_tilde() + coef[1] * (self._dhat - dbar)
-            dhat = None
-        else:
-            T = self._T_ns
+        T = self._T_ns
+        k = 0
+        fused = False
+        if t >= nxt:
             k = (t - nxt) // T
             tau = nxt + k * T  # last instant in (tp, t]; k + 1 instants in all
             s = t - tau
-            if tau - T >= tp:  # a whole period inside this interval: dead-beat, x̃(τ) = −Φ(T)·d̄
-                w0 = tp
-                if s:
-                    dbar = dx * coef[2] - Fs * self._half
-                    xt = self._neg_phi_T * dbar
-                    dhat = self._neg_K * xt
+            # The fixed-rate case (T = update period, a whole period in this interval): dead-beat,
+            # d̂ = e^{−aT}·d̄ in fused form; x̃ is left implicit (None) and recovered from d̂ if needed.
+            fused = not s and tau - T >= tp
+        lazy = False
+        if fused:
+            if single:
+                dhat = r * self._neg_hK
+                lazy = True
+            else:  # dx·(K·Φ(T)/h) − Fs·hK, in place on the two temporaries
+                dx *= coef[4]
+                Fs *= self._hK
+                dx -= Fs
+                dhat = dx
+            xt = None
+            w0 = tp
+            right = t
+        else:
+            if single:
+                dbar = r * -0.5
+            else:  # dx/h − Fs/2, in place
+                dx *= coef[2]
+                Fs *= self._half
+                dx -= Fs
+                dbar = dx
+            if t < nxt:
+                c = self._coef.get(dt) or self._ep(dt)
+                xt = c[0] * self._x_tilde() + c[1] * (self._d_hat() - dbar)
+                dhat = None
+            else:
+                if tau - T >= tp:
+                    # A whole period inside this interval: dead-beat, x̃(τ) = −Φ(T)·d̄, d̂ = e^{−aT}·d̄, and
+                    # (s > 0 here: s = 0 is the fused case) on to t: x̃(t) = q(s)·d̄ (see _ep).
+                    dhat = self._eK * dbar
+                    xt = self._ep(s)[3] * dbar
+                    w0 = right = tp
                 else:
-                    # The fixed-rate case (T = update period): d̂ = e^{−aT}·d̄ in fused form; x̃ is
-                    # left implicit (None) and recovered from d̂ only if a later step needs it.
-                    dhat = dx * coef[4] - Fs * self._hK
-                    xt = None
-            else:
-                dbar = dx * coef[2] - Fs * self._half
-                c = self._ep(tau - tp)
-                xt = c[0] * self._x_tilde() + c[1] * (self._dhat - dbar)
-                w0 = self._right
-                dhat = self._neg_K * xt
-            if s:
-                c = self._ep(s)
-                xt = c[0] * xt + c[1] * (dhat - dbar)
-                right = tp
-            else:
-                right = t
+                    c = self._ep(tau - tp)
+                    xt = c[0] * self._x_tilde() + c[1] * (self._d_hat() - dbar)
+                    w0 = self._right
+                    dhat = self._neg_K * xt
+                    if s:
+                        c = self._ep(s)
+                        xt = c[0] * xt + c[1] * (dhat - dbar)
+                        right = tp
+                    else:
+                        right = t
         bad = None
         # A NaN anywhere reaches x̃ and d̂ alike (0·NaN is NaN in exact channels): one check suffices.
+        # (Python's sum over a list for one robot; np.add.reduce for a batch, not a BLAS dot: a
+        # multi-threaded BLAS stalls on a busy machine. A finite sum that overflows is re-checked below.)
         chk: FloatArray = xt if xt is not None else dhat  # type: ignore[assignment]
-        # (A batch sums with np.add.reduce, not a BLAS dot: a multi-threaded BLAS stalls on a busy machine.)
-        if bad_in is not None or not math.isfinite(chk.dot(chk) if self._single else np.add.reduce(chk, None)):
+        if bad_in is not None or not math.isfinite(sum(chk.tolist()) if single else np.add.reduce(chk, None)):
+            bad = self._fault_rows(xt, dhat, bad_in)
+        if bad is not None:
+            # x̃ and d̂ are this update's own fresh arrays: zeroed in place. (x, F₁, G₁ belong to the
+            # caller and the model, so a batch zeroes copies of them below.)
             if xt is None:
                 xt = dhat * self._xt_of_dhat
-            bad = ~np.isfinite(self._rows(xt)).all(axis=1) | ~np.isfinite(self._rows(dhat)).all(axis=1)
-            if bad_in is not None:
-                bad |= bad_in
-            x, F1, G1, xt = (self._zeroed(v, bad) for v in (x, F1, G1, xt))
+            self._rows(xt)[bad] = 0.0
             if dhat is not None:
-                dhat = self._zeroed(dhat, bad)
+                self._rows(dhat)[bad] = 0.0
             else:
-                self._dhat = self._zeroed(self._dhat, bad)
-        else:
+                self._dhat = self._zeroed(self._d_hat(), bad)
+            lazy = False
+            if single:
+                xs[...] = 0.0
+                Fn[...] = 0.0
+                Gn[...] = 0.0
+            else:
+                x, F1, G1 = (self._zeroed(v, bad) for v in (x, F1, G1))
+        elif not single:
             x = x.copy()
         # Commit.
         self._n_updates += 1
-        self._x, self._F0, self._G0, self._xt, self._t = x, F1, G1, xt, t
+        if single:
+            self._slot = slot  # (_F0, _G0 are the batch kernel's; one robot's live in the slot buffer)
+        else:
+            self._x, self._F0, self._G0 = x, F1, G1
+        self._xt, self._t = xt, t
         if dhat is not None:
             self._n_instants += k + 1
-            self._dhat = dhat
+            if lazy:
+                # Publish this d̂ itself (a fresh array) and keep r: the observer's own d̂ = −hK·r is
+                # recomputed on demand (_d_hat), so a caller writing into est.d_hat cannot reach it.
+                self._r = r
+                self._dhat = None
+            else:
+                self._dhat = dhat
             self._next = tau + T
             self._right = right
             self._w0 = w0
@@ -645,13 +798,14 @@ class DisturbanceObserver:
             self._all_valid = False
         lag = t - self._w0 + dt
         self._est_lag = lag
-        if self._single and self._any_valid and self._bcoef is not None:
+        if single and self._any_valid and self._bcoef is not None:
             bound = self._gamma_cache.get(lag)
             if bound is None:
                 bound = self.bound_for_lag(lag)
         else:
             bound = self._bound_out(lag)
-        est = DisturbanceEstimate(t, self._dhat.copy(), bound)
+        pub = self._dhat
+        est = _new_estimate(t, dhat if pub is None else pub.copy(), bound)
         self._est = est
         if bad is not None:
             return self._report_fault(bad)
@@ -670,13 +824,18 @@ class DisturbanceObserver:
         return f, g
 
     def _ep(self, s_ns: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-        """``(e^{−a s}, Φ(s), 1/s, −Φ(T)/s, K·Φ(T)/s)`` per channel for a step of ``s_ns``, cached."""
+        """``(e^{−a s}, Φ(s), 1/s, q(s), K·Φ(T)/s)`` per channel for a step of ``s_ns``, cached.
+
+        ``q(s) = e^{−as}·(−Φ(T)) + Φ(s)·(e^{−aT} − 1)`` (``e^{−aT}`` → 0 in exact channels) carries a
+        dead-beat ``x̃(τ) = −Φ(T)·d̄`` on by ``s``: ``x̃(τ + s) = q(s)·d̄``.
+        """
         c = self._coef.get(s_ns)
         if c is None:
             e = -self._a * (s_ns * 1e-9)
             inv = np.full(self._n, 1e9 / s_ns)
-            neg_K, neg_phi_T = self._consts_base[0], self._consts_base[1]
-            c = (np.exp(e), -np.expm1(e) / self._a, inv, neg_phi_T * inv, neg_K * neg_phi_T * inv)
+            neg_K, neg_phi_T, eK = self._consts_base[0], self._consts_base[1], self._consts_base[3]
+            ex, phi = np.exp(e), -np.expm1(e) / self._a
+            c = (ex, phi, inv, ex * neg_phi_T + phi * (eK - 1.0), neg_K * neg_phi_T * inv)
             shape = self._neg_K.shape
             if shape != c[0].shape:
                 c = tuple(np.ascontiguousarray(np.broadcast_to(v, shape)) for v in c)  # type: ignore[assignment]
@@ -685,11 +844,18 @@ class DisturbanceObserver:
             self._coef[s_ns] = c
         return c
 
+    def _d_hat(self) -> FloatArray:
+        """``d̂``, recomputed from ``r`` after a fused single-robot step published its own copy."""
+        d = self._dhat
+        if d is None:
+            d = self._dhat = self._r * self._neg_hK
+        return d
+
     def _x_tilde(self) -> FloatArray:
         """``x̃``, materialised from ``d̂`` after a fused fixed-rate step (exact channels: 0, never observed)."""
         xt = self._xt
         if xt is None:
-            xt = self._xt = self._dhat * self._xt_of_dhat
+            xt = self._xt = self._d_hat() * self._xt_of_dhat
         return xt
 
     def _wrap(self, dx: FloatArray) -> None:
@@ -712,6 +878,17 @@ class DisturbanceObserver:
         if arr.shape != shape:
             raise InvalidInputError(f"DisturbanceObserver: {what} must have shape {shape}, got {arr.shape}")
         return arr
+
+    def _fault_rows(
+        self, xt: FloatArray | None, dhat: FloatArray | None, bad_in: np.ndarray | None
+    ) -> np.ndarray | None:
+        """Environments whose ``x̃`` or ``d̂`` is non-finite, or whose input was; ``None`` when there are none
+        (a finite sum that merely overflowed in the quick check)."""
+        bad = np.zeros(self._N, dtype=bool) if bad_in is None else bad_in.copy()
+        for v in (xt, dhat):
+            if v is not None:
+                bad |= ~np.isfinite(self._rows(v)).all(axis=1)
+        return bad if bad.any() else None
 
     def _nonfinite_rows(self, x: FloatArray, u: FloatArray) -> np.ndarray:
         return ~(np.isfinite(self._rows(x)).all(axis=1) & np.isfinite(self._rows(u)).all(axis=1))
@@ -747,14 +924,17 @@ class DisturbanceObserver:
         self._any_pending = bool(self._pending.any())
 
     def _report_fault(self, bad: np.ndarray) -> DisturbanceEstimate:
+        """Re-issue the latest estimate with the fault; a batch names the faulted environments in ``faulted``."""
         self._n_faults += 1
         if self._single:
             reason = "non-finite input; observer restarts from the next finite sample"
+            faulted = None
         else:
-            reason = (
-                f"non-finite input in env(s) {np.flatnonzero(bad).tolist()}; they restart from their next finite sample"
-            )
-        est = DisturbanceEstimate(self._est.t_ns, self._est.d_hat, self._est.bound, fault=reason)
+            envs = np.flatnonzero(bad).tolist()
+            listed = str(envs) if len(envs) <= _MAX_LISTED else f"{str(envs[:_MAX_LISTED])[:-1]}, …] ({len(envs)} envs)"
+            reason = f"non-finite input in env(s) {listed}; they restart from their next finite sample (see faulted)"
+            faulted = bad.copy()
+        est = DisturbanceEstimate(self._est.t_ns, self._est.d_hat, self._est.bound, fault=reason, faulted=faulted)
         self._est = est
         return est
 
@@ -786,14 +966,21 @@ class DisturbanceObserver:
         bad = ~np.isfinite(arr.reshape(-1, self._n)).all(axis=1)
         self._restart(t, arr, pending=bad if bad.any() else None)
         self._n_faults += 1
-        est = DisturbanceEstimate(t, self._est.d_hat, self._est.bound, fault=reason)
+        # The whole batch restarted: every environment is faulted (an explicit mask, not None).
+        faulted = None if self._single else np.ones(self._N, dtype=bool)
+        est = DisturbanceEstimate(t, self._est.d_hat, self._est.bound, fault=reason, faulted=faulted)
         self._est = est
         return est
 
 
-def _batch_matvec(G: FloatArray, u: FloatArray) -> FloatArray:
-    """``G[k] @ u[k]`` for every ``k``: column sums beat batched ``matmul`` for small ``m``."""
-    out = G[:, :, 0] * u[:, 0:1]
-    for j in range(1, G.shape[2]):
-        out += G[:, :, j] * u[:, j : j + 1]
-    return out
+def _batch_drift(F0: FloatArray, F1: FloatArray, G0: FloatArray, G1: FloatArray, u: FloatArray) -> FloatArray:
+    """``F₀ + F₁ + (G₀ + G₁)·u`` per environment, for ``(N, n)`` drifts and ``(N, n, m)`` input matrices.
+
+    Column by column (``m`` products with ``u[:, j]``): for small ``n, m`` this beats a batched
+    ``matmul`` or ``einsum`` several times, and matches ``u`` tiled to ``(N, n·m)`` at less memory.
+    """
+    G = G0 + G1
+    Fs = F0 + F1
+    for j in range(G.shape[2]):
+        Fs += G[:, :, j] * u[:, j : j + 1]
+    return Fs

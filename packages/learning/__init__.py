@@ -7,6 +7,7 @@ policy, reward and cost critics, an observation normaliser and an injectable
 in :mod:`resdob.learning.ppo` and :mod:`resdob.learning.lagrange`.
 """
 
+from resdob.learning.action_map import ActionMap
 from resdob.learning.agent import Action, PPOLagConfig, PPOLagrangian
 from resdob.learning.buffer import RolloutBatch, RolloutBuffer
 from resdob.learning.lagrange import LagrangeConfig, LagrangeMultiplier, lagrange_step
@@ -30,6 +31,7 @@ from resdob.learning.residual import (
 
 __all__ = [
     "Action",
+    "ActionMap",
     "Critic",
     "GaussianPolicy",
     "LagrangeConfig",

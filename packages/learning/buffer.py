@@ -90,6 +90,19 @@ class RolloutBuffer:
         self.boot_c[t] = 0.0 if boot_c is None else boot_c
         self.ptr += 1
 
+    def mark_truncated(self, boot_r: FloatArray | float, boot_c: FloatArray | float) -> None:
+        """End every env's episode at the last stored step (cut short, bootstrapped with ``V(next obs)``).
+
+        For a continuing task that was interrupted (the car's e-stop): the stored
+        trajectory ends there and the next step starts a new one.
+        """
+        if self.ptr == 0:
+            raise InvalidInputError("RolloutBuffer: nothing stored to truncate")
+        t = self.ptr - 1
+        self.end[t] = 1.0
+        self.boot_r[t] = boot_r
+        self.boot_c[t] = boot_c
+
     def finish(
         self,
         last_v_r: FloatArray,

@@ -28,6 +28,10 @@ class LagrangeConfig:
     init: float = option(0.0, help="initial multiplier λ₀ (≥ 0)")
     lr: float = option(0.035, help="multiplier learning rate per update, per unit of cost excess")
     upper: float = option(100.0, help="largest multiplier allowed (keeps the penalty bounded)")
+    fixed: bool = option(
+        False,
+        help="hold λ at init (with init 0: cost is ignored, as in the paper's simulator pre-training of the car)",
+    )
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.cost_limit) and self.cost_limit >= 0):
@@ -48,6 +52,10 @@ class LagrangeMultiplier:
     def update(self, episode_cost: float) -> float:
         """Step ``λ`` with the latest mean episode cost; returns the new value."""
         c = self.config
+        if c.fixed:
+            if not math.isfinite(float(episode_cost)):
+                raise InvalidInputError(f"LagrangeMultiplier: non-finite episode cost {episode_cost}")
+            return self.value
         self.value = lagrange_step(self.value, float(episode_cost), c.cost_limit, c.lr, c.upper)
         return self.value
 

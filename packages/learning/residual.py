@@ -390,6 +390,23 @@ class MLPResidual:
             }
         )
 
+    def adopt(self, other: MLPResidual) -> None:
+        """Take ``other``'s learnt state by reference (no copies): a cheap, atomic-enough swap.
+
+        For background training: a learner copy is updated off the control thread and
+        the live model adopts a snapshot of it between two control steps. ``other``
+        must not be used afterwards.
+        """
+        if other.config != self.config or (other.model is not self.model and other.model != self.model):
+            raise InvalidInputError("MLPResidual.adopt: the other residual has a different model or config")
+        self.net, self.opt = other.net, other.opt
+        self._W, self._b = other._W, other._b
+        self._adam_m, self._adam_v, self._adam_t = other._adam_m, other._adam_v, other._adam_t
+        self._wx, self._wu, self._wy = other._wx, other._wu, other._wy
+        self._count, self.updates, self.dropped = other._count, other.updates, other.dropped
+        self.rng = other.rng
+        self._refresh()
+
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore from :meth:`state_dict`."""
         if state.get("backend") != self.config.backend:

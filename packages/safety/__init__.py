@@ -8,8 +8,11 @@
 * Barriers (:func:`barrier`, scalar-generic) and HOCBF construction
   (:func:`detect_relative_degree`, :func:`analytic_rows`, :class:`SymbolicHOCBF`),
   public so the verifier can reuse them.
-* The QP: :func:`solve_exact` (closed-form/enumeration, 1–2 controls) and
+* The QP: :func:`solve_exact` (closed-form/enumeration, 1–2 controls, vectorised),
+  :func:`solve_exact_2d` (the same for one environment in plain floats) and
   :class:`OsqpQP` (warm-started OSQP).
+* The fused single-environment path (:mod:`resdob.safety.fast`): :func:`fused_rows`,
+  :func:`spec_barriers`.
 
 See docs/SAFETY.md for the derivation and the measured speed.
 """
@@ -24,6 +27,7 @@ from resdob.safety.barriers import (
     pack_specs,
     spec_kinds,
 )
+from resdob.safety.fast import fused_rows, solve_exact_2d, spec_barriers
 from resdob.safety.filter import (
     METHODS,
     BatchFilterResult,
@@ -62,11 +66,14 @@ __all__ = [
     "circle_barrier",
     "detect_relative_degree",
     "expand_alphas",
+    "fused_rows",
     "half_plane_barrier",
     "method_preset",
     "normalise_rows",
     "output_terms",
     "pack_specs",
     "solve_exact",
+    "solve_exact_2d",
+    "spec_barriers",
     "spec_kinds",
 ]

@@ -20,6 +20,14 @@ rule). An infinite ``γ`` with ``robust=True`` makes the robust constraint
 unsatisfiable, so the filter returns the backup action (``fallback`` says why)
 unless ``config.gamma_cap`` is finite, in which case ``γ = gamma_cap`` is used.
 
+Single environment: :meth:`CBFFilter.filter` takes the fused float path of
+:mod:`resdob.safety.fast` (same rows, same exact QP, ≈ 4× faster) whenever it
+applies (2 controls, exact solver, relative degree 1–2, ordinary data) and
+hands every other step to the vectorised reference path behind
+:meth:`CBFFilter.filter_batch`; ``FilterConfig.fast_path=False`` turns it off.
+Neither path caches anything between steps; the filter keeps small scratch
+buffers, so one instance must not be called from two threads at once.
+
 Backup action (non-finite state, action, residual, constraint data, an
 infinite bound, or a violated row the input cannot change):
 ``config.backup_action`` clipped into the bounds; by default
@@ -52,6 +60,7 @@ from resdob.core import (
     option,
 )
 from resdob.safety.barriers import SpecBatch, barrier_terms, pack_specs, spec_kinds
+from resdob.safety.fast import fused_rows, solve_exact_2d, spec_barriers
 from resdob.safety.hocbf import (
     Rows,
     SymbolicHOCBF,
@@ -71,6 +80,7 @@ __all__ = [
     "method_preset",
 ]
 
+_F64 = np.dtype(np.float64)
 _ALL = np.logical_and.reduce  # the ufunc itself: no Python-level wrapper on the hot path
 _ANY = np.logical_or.reduce
 
@@ -102,6 +112,9 @@ class FilterConfig:
     osqp_eps: float = option(1e-8, help="OSQP eps_abs = eps_rel.")
     osqp_max_iter: int = option(4000, help="OSQP iteration limit per solve.")
     osqp_polish: bool = option(True, help="OSQP solution polishing.")
+    fast_path: bool = option(
+        True, help="Single-env filter() takes the fused float path when exact (False: always the reference path)."
+    )
 
     def __post_init__(self) -> None:
         if not self.alphas or not all(math.isfinite(a) and a > 0 for a in self.alphas):
@@ -296,6 +309,7 @@ class CBFFilter:
         self._symbolic: dict[str, SymbolicHOCBF] = {}
         self._osqp: dict[int, OsqpQP] = {}
         self._pack_cache: tuple[Any, SpecBatch] | None = None
+        self._init_fast_path()
 
     # ------------------------------------------------------------------ helpers
     def _pack(self, specs: Sequence[SafetySpec]) -> SpecBatch:
@@ -317,8 +331,11 @@ class CBFFilter:
             est = self.observer.estimate
         if est is None:
             return np.zeros((n_env, n)), np.full(n_env, np.inf), "no disturbance estimate"
+        mask = None
         if est.fault is not None:
-            return np.zeros((n_env, n)), np.full(n_env, np.inf), f"observer fault: {est.fault}"
+            mask = None if est.faulted is None else np.asarray(est.faulted, dtype=bool)
+            if mask is None or mask.shape != (n_env,) or _ALL(mask):
+                return np.zeros((n_env, n)), np.full(n_env, np.inf), f"observer fault: {est.fault}"
         d = np.asarray(est.d_hat, dtype=np.float64)
         gamma = np.asarray(est.bound, dtype=np.float64)
         if d.shape != (n_env, n):
@@ -329,11 +346,18 @@ class CBFFilter:
             if gamma.ndim != 0:
                 raise InvalidInputError(f"CBFFilter: bound shape {gamma.shape} does not fit {n_env} environments")
             gamma = np.full(n_env, float(gamma))
+        if mask is not None:
+            # Only the environments the observer reset are faulted: they get d̂ = 0 and γ = inf
+            # (the most conservative margin), the healthy ones keep their estimates.
+            d = np.where(mask[:, None], 0.0, np.broadcast_to(d, (n_env, n)))
+            gamma = np.where(mask, np.inf, gamma)
         bad = ~_ALL(np.isfinite(d), axis=1) | np.isnan(gamma) | (gamma < 0)
         if _ANY(bad):
             d = np.where(bad[:, None], 0.0, d)
             gamma = np.where(bad, np.inf, gamma)
             return d, gamma, "non-finite disturbance estimate"
+        if mask is not None:
+            return d, gamma, f"observer fault: {est.fault}"
         if d.shape[0] != n_env:
             d = np.broadcast_to(d, (n_env, n))
         return d, gamma, None
@@ -567,8 +591,11 @@ class CBFFilter:
         if _ALL(feasible):
             slack = np.zeros(n_env)
         else:
-            lhs = _rowdot(a_use, u)
-            slack = np.where(feasible | ~ok, 0.0, np.maximum((b - lhs).max(axis=1, initial=0.0), const))
+            slack = np.zeros(n_env)
+            sel = np.flatnonzero(~feasible & ok)  # only the relaxed environments need it
+            if sel.size:
+                lhs = _rowdot(a_use[sel], u[sel])
+                slack[sel] = np.maximum((b[sel] - lhs).max(axis=1, initial=0.0), const[sel])
         resid = _rowdot(an, u) - bn
         active = (resid <= cfg.active_tol) & (bn > -1e29)
         if any_fb:
@@ -657,6 +684,199 @@ class CBFFilter:
                 feasible[e] = False
         return u, feasible, iters
 
+    # ------------------------------------------------------------ fused single env
+    def _init_fast_path(self) -> None:
+        """Decide whether :meth:`filter` may take the fused float path, and set up its buffers.
+
+        Eligible: 2 controls, and either no CBF (PPO-Lag) or the exact solver with
+        relative degree 1 or 2 (the analytic rows). Anything else, and any step with
+        unusual data, takes the reference path :meth:`_core`.
+        """
+        cfg = self.config
+        order = self.relative_degree
+        look = cfg.lookahead > 0
+        self._fast = (
+            bool(cfg.fast_path)
+            and self._m == 2
+            and (not cfg.use_cbf or (self.solver == "exact" and order in (1, 2)))
+            and not (look and cfg.heading_index in self._pidx)
+        )
+        if not self._fast:
+            return
+        n = self._n
+        i0, i1 = self._pidx
+        r = 2 * max(order, 1)
+        # The r basis rows B (∂y/∂x, then ∂ẏ/∂x) and W = [F_last | G | Bᵀ], so that one
+        # product B·W gives both B·[F_last | G] and the Gram matrix B·Bᵀ.
+        basis = np.zeros((r, n))
+        basis[0, i0] = 1.0
+        basis[1, i1] = 1.0
+        self._basis = basis
+        self._w = np.zeros((n, 3 + r))
+        sq = np.sqrt(self._weights)
+        self._sq_t = (float(sq[0]), float(sq[1]))
+        self._lo_t = (float(self._lo[0]), float(self._lo[1]))
+        self._hi_t = (float(self._hi[0]), float(self._hi[1]))
+        self._far_t = (float(self._far_lo[0]), float(self._far_lo[1]), float(self._far_hi[0]), float(self._far_hi[1]))
+
+    def _estimate_fast(self, context: SafetyContext) -> tuple[FloatArray | None, float] | None:
+        """``(d̂ or None, γ used in the margin)``, or ``None`` when the reference path must decide."""
+        cfg = self.config
+        if not cfg.use_dob:
+            return None, 0.0
+        est = context.disturbance
+        if est is None and self.observer is not None:
+            est = self.observer.estimate
+        if est is None or est.fault is not None:
+            return None
+        d = est.d_hat
+        if type(d) is not np.ndarray or d.dtype != np.float64:
+            d = np.asarray(d, dtype=np.float64)
+        if d.shape != (self._n,):
+            return None
+        bound = est.bound
+        if type(bound) is float:
+            gamma = bound
+        else:
+            garr = np.asarray(bound, dtype=np.float64)
+            if garr.size != 1 or garr.ndim > 1:
+                return None
+            gamma = float(garr.reshape(-1)[0])
+        if not math.isfinite(sum(d.tolist())) or math.isnan(gamma) or gamma < 0:
+            return None
+        if not self.robust:
+            return d, 0.0
+        if gamma == math.inf:
+            gamma = cfg.gamma_cap
+            if not math.isfinite(gamma):
+                return None
+        return d, gamma
+
+    def _filter_fast(self, xa: FloatArray, ua: FloatArray, context: SafetyContext) -> FilterResult | None:
+        """One step on the fused float path; ``None`` hands the step to the reference path.
+
+        Agrees with :meth:`_core` (tests: 1e-9 on the action, same feasibility and
+        active set); it returns ``None`` for non-finite data, an observer fault, an
+        uncontrollable row or an infeasible hard QP, which the reference path handles.
+        """
+        t0 = time.perf_counter()
+        cfg = self.config
+        xl = xa.tolist()
+        u0x, u0y = ua.tolist()
+        flo0, flo1, fhi0, fhi1 = self._far_t
+        if not (math.isfinite(sum(xl)) and flo0 <= u0x <= fhi0 and flo1 <= u0y <= fhi1):
+            return None
+        i0, i1 = self._pidx
+        yx, yy = xl[i0], xl[i1]
+        look = cfg.lookahead
+        if look > 0:
+            th = xl[cfg.heading_index]
+            lc, ls = look * math.cos(th), look * math.sin(th)
+            yx, yy = yx + lc, yy + ls
+        specs = context.specs
+        lo0, lo1 = self._lo_t
+        hi0, hi1 = self._hi_t
+        if not cfg.use_cbf:
+            hs0 = spec_barriers(specs, (yx, yy), self.robot_radius)
+            if hs0 is None:
+                return None
+            u = np.array([min(max(u0x, lo0), hi0), min(max(u0y, lo1), hi1)])
+            return FilterResult(
+                u=u,
+                u_nominal=ua,
+                feasible=True,
+                slack=0.0,
+                active=(),
+                barriers=np.array(hs0, dtype=np.float64),
+                iterations=0,
+                solve_time_s=time.perf_counter() - t0,
+                solver="none",
+            )
+        dist = self._estimate_fast(context)
+        if dist is None:
+            return None
+        d, gam = dist
+        n = self._n
+        order = self.relative_degree
+        model = self.model
+        f = _as(model.f(xa), (n,))
+        g = _as(model.g(xa), (n, 2))
+        jf = _as(model.jac_f(xa), (n, n)) if order == 2 else None
+        res = self.residual
+        w = self._w  # [F_last | G | Bᵀ], filled in place
+        if res is not None:
+            f = f + _as(res.delta_f(xa), (n,))
+            np.add(g, _as(res.delta_g(xa), (n, 2)), out=w[:, 1:3])
+            if jf is not None and self._res_jac is not None:
+                jf = jf + _as(self._res_jac(xa), (n, n))
+        else:
+            w[:, 1:3] = g
+        if d is not None:
+            f_last = np.add(f, d, out=w[:, 0])
+            f_chain = f_last if cfg.disturbance_in_chain else f
+        else:
+            w[:, 0] = f_chain = f
+        basis = self._basis
+        fc = f_chain.tolist()
+        fcx, fcy = fc[i0], fc[i1]
+        if look > 0:
+            hi_ = cfg.heading_index
+            fth = fc[hi_]
+            fcx, fcy = fcx - ls * fth, fcy + lc * fth
+            basis[0, hi_] = -ls
+            basis[1, hi_] = lc
+        if jf is not None:
+            if look > 0:
+                jh = jf[hi_]
+                basis[2] = jf[i0] - ls * jh
+                basis[3] = jf[i1] + lc * jh
+                basis[2, hi_] -= lc * fth
+                basis[3, hi_] -= ls * fth
+            elif i1 == i0 + 1:
+                basis[2:4] = jf[i0 : i0 + 2]
+            else:
+                basis[2] = jf[i0]
+                basis[3] = jf[i1]
+        w[:, 3:] = basis.T
+        bw = (basis @ w).tolist()  # r rows: B·F_last, B·G (2), B·Bᵀ (r)
+        rows = fused_rows(
+            specs,
+            order,
+            self.alphas,
+            (yx, yy),
+            (fcx, fcy),
+            self.robot_radius,
+            bw,
+            gam,
+            self._sq_t,
+            (u0x, u0y),
+        )
+        if rows is None:
+            return None
+        flat, hs, r_min = rows
+        atol = cfg.active_tol
+        if r_min >= -cfg.exact_tol and lo0 <= u0x <= hi0 and lo1 <= u0y <= hi1:
+            ux, uy = u0x, u0y  # stage 0: the nominal action is safe
+            active = tuple([i for i, r in enumerate(flat[3::4]) if r <= atol])
+        else:
+            ax, ay, bs = flat[0::4], flat[1::4], flat[2::4]
+            sol = solve_exact_2d((u0x, u0y), ax, ay, bs, self._sq_t, self._lo_t, self._hi_t, cfg.exact_tol)
+            if sol is None:  # the hard QP is infeasible: slack, on the reference path
+                return None
+            ux, uy, _ = sol
+            active = tuple([i for i, (p, q, c) in enumerate(zip(ax, ay, bs)) if p * ux + q * uy - c <= atol])
+        return FilterResult(
+            u=np.array([ux, uy]),
+            u_nominal=ua,
+            feasible=True,
+            slack=0.0,
+            active=active,
+            barriers=np.array(hs, dtype=np.float64),
+            iterations=0,
+            solve_time_s=time.perf_counter() - t0,
+            solver="exact",
+        )
+
     # ------------------------------------------------------------------ public
     def filter(self, x: FloatArray, u_nominal: FloatArray, context: SafetyContext) -> FilterResult:
         """Safe action for one state (see :class:`resdob.core.SafetyFilter`).
@@ -670,6 +890,11 @@ class CBFFilter:
             raise InvalidInputError(
                 f"CBFFilter.filter: need x ({self._n},) and u ({self._m},), got {xa.shape}, {ua.shape}"
             )
+        if self._fast:
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                fast = self._filter_fast(xa, ua, context)
+            if fast is not None:
+                return fast
         specs = self._pack(context.specs)
         res = self._core(xa[None, :], ua[None, :], specs, context.disturbance, [context.specs])
         return res.result(0)
@@ -708,6 +933,13 @@ class CBFFilter:
         if packed.num_envs != xa.shape[0]:
             raise InvalidInputError(f"filter_batch: {packed.num_envs} spec sets for {xa.shape[0]} states")
         return self._core(xa, ua, packed, disturbance, spec_lists)
+
+
+def _as(v: Any, shape: tuple[int, ...]) -> FloatArray:
+    """``v`` as a float64 array of ``shape`` (no copy when it already is one)."""
+    if type(v) is np.ndarray and v.dtype is _F64 and v.shape == shape:
+        return v
+    return np.asarray(v, dtype=np.float64).reshape(shape)
 
 
 def _rowdot(a: FloatArray, u: FloatArray) -> FloatArray:

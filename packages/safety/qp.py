@@ -15,6 +15,10 @@ whenever ``ρ`` exceeds the sum of the barrier multipliers, which the filter's
 ``ρ = 100`` on unit rows does except on slivers between nearly parallel rows.
 The exact solver computes that lexicographic (``ρ → ∞``) solution directly:
 
+Rows that hold on the whole box are dropped after step 0 (they hold strictly at the
+optimum, which lies in the box, so neither the optimum nor the slack depends on them);
+for fewer than 8 such environments only before the slack LP, where it always pays.
+
 1. hard QP by enumeration: ``u₀`` if feasible; else the projection onto the most
    violated row if it is feasible (then it is optimal: no feasible point is
    closer than the largest violation of a unit row); else the closest feasible
@@ -44,6 +48,7 @@ _DET_EPS = 1e-12
 _OSQP_INF = 1e30
 _ALL = np.logical_and.reduce
 _BIG = 1e12
+_PRUNE_MIN_ENVS = 8  # solve_exact drops box-satisfied rows when this many envs need stage 1+
 
 
 @dataclass(frozen=True)
@@ -190,6 +195,31 @@ def _min_slack_2d(
     return np.maximum(s[idx, best], 0.0), allx[idx, best], ally[idx, best]
 
 
+def _box_relevant_rows(
+    ax: FloatArray, ay: FloatArray, b: FloatArray, lower: FloatArray, upper: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The rows ``a·w ≥ b`` that some point of the box violates, packed to the left.
+
+    A row satisfied on the whole box (``b ≤ min_box a·w``) is never the largest
+    violation where the slack is positive and never binds in the relaxed QP, so the
+    slack LP and the relaxed QP are unchanged without it. Rows are kept with a
+    ``10⁻⁶`` margin; the others become disabled padding (``a = 0``, ``b = −∞``).
+    """
+    lo0, lo1, hi0, hi1 = float(lower[0]), float(lower[1]), float(upper[0]), float(upper[1])
+    reach = b - (np.minimum(ax * lo0, ax * hi0) + np.minimum(ay * lo1, ay * hi1))
+    rel = (reach > -1e-6) & (b > -0.5 * _OSQP_INF)
+    kk = max(int(rel.sum(axis=1).max(initial=0)), 1)
+    if kk >= ax.shape[1]:
+        return ax, ay, b
+    order = np.argsort(~rel, axis=1, kind="stable")[:, :kk]
+    keep = np.take_along_axis(rel, order, axis=1)
+    return (
+        np.where(keep, np.take_along_axis(ax, order, axis=1), 0.0),
+        np.where(keep, np.take_along_axis(ay, order, axis=1), 0.0),
+        np.where(keep, np.take_along_axis(b, order, axis=1), -_OSQP_INF),
+    )
+
+
 def _solve_1d(
     w0: FloatArray, a: FloatArray, b: FloatArray, lo: float, hi: float, tol: float
 ) -> tuple[FloatArray, FloatArray, np.ndarray, np.ndarray]:
@@ -230,9 +260,12 @@ def normalise_rows(a: FloatArray, b: FloatArray, weights: FloatArray) -> tuple[F
     Returns:
         ``(a_n, b_n, const_violation)`` with shapes ``(N, K, m)``, ``(N, K)``, ``(N,)``.
     """
-    aw = a / np.sqrt(weights)
+    aw = a if _ALL(weights == 1.0) else a / np.sqrt(weights)
     if a.shape[2] == 2:
-        norm = np.hypot(aw[..., 0], aw[..., 1])  # no overflow for huge rows
+        a0, a1 = aw[..., 0], aw[..., 1]
+        norm = np.sqrt(a0 * a0 + a1 * a1)
+        if not _ALL(norm < 1e300, axis=None):  # overflow (or NaN) somewhere: hypot does not overflow
+            norm = np.hypot(a0, a1)
     else:
         scale = np.maximum(np.abs(aw).max(axis=2), _ROW_EPS)
         norm = scale * np.sqrt(((aw / scale[..., None]) ** 2).sum(axis=2))
@@ -269,7 +302,7 @@ def solve_exact(
         lower, upper: Control bounds, ``(m,)``.
         tol: Feasibility tolerance in ``w = √p·u`` units.
     """
-    n_env, k, m = a.shape
+    n_env, _, m = a.shape
     if m not in (1, 2):
         raise InvalidInputError(f"solve_exact handles 1 or 2 controls, got {m}")
     # Stage 0 first, cheaply and in u space (a·u = (a/√p)·(√p·u), and the rows are unit in
@@ -303,7 +336,14 @@ def solve_exact(
     stage = np.zeros(n_env, dtype=np.int8)
     rest = np.flatnonzero(~ok0)
     n_r = rest.size
-    w0x, w0y, ax, ay, b = w0x[rest], w0y[rest], ax[rest], ay[rest], b[rest]
+    w0x, w0y = w0x[rest], w0y[rest]
+    # Rows satisfied on the whole box hold strictly at the optimum (which is in the box),
+    # so they change neither the optimum nor the slack: drop them (K rows → a few). Worth
+    # its dozen numpy calls only when enough environments reach the later stages.
+    if n_r >= _PRUNE_MIN_ENVS:
+        ax, ay, b = _box_relevant_rows(ax[rest], ay[rest], b[rest], lo_w, hi_w)
+    else:
+        ax, ay, b = ax[rest], ay[rest], b[rest]
     # Box rows: wx ≥ lo, −wx ≥ −hi, wy ≥ lo, −wy ≥ −hi.
     ones, zeros = np.ones((n_r, 1)), np.zeros((n_r, 1))
     bax = np.concatenate([ax, ones, -ones, zeros, zeros], axis=1)
@@ -314,11 +354,20 @@ def solve_exact(
     slk = np.zeros(n_r)
     infeasible = np.flatnonzero(~fnd)
     if infeasible.size:
-        s_star, lpx, lpy = _min_slack_2d(ax[infeasible], ay[infeasible], b[infeasible], lo_w, hi_w)
-        b_rel = bb[infeasible].copy()
-        b_rel[:, :k] -= s_star[:, None]
+        # With the box-relevant rows only, the vertex enumeration is k³, not K³.
+        cax, cay, cb = ax[infeasible], ay[infeasible], b[infeasible]
+        if n_r < _PRUNE_MIN_ENVS:
+            cax, cay, cb = _box_relevant_rows(cax, cay, cb, lo_w, hi_w)
+        s_star, lpx, lpy = _min_slack_2d(cax, cay, cb, lo_w, hi_w)
+        n_i = infeasible.size
+        ones_i, zeros_i = np.ones((n_i, 1)), np.zeros((n_i, 1))
         qx, qy, found2, _ = _hard_qp_2d(
-            w0x[infeasible], w0y[infeasible], bax[infeasible], bay[infeasible], b_rel, 1e3 * tol
+            w0x[infeasible],
+            w0y[infeasible],
+            np.concatenate([cax, ones_i, -ones_i, zeros_i, zeros_i], axis=1),
+            np.concatenate([cay, zeros_i, zeros_i, ones_i, -ones_i], axis=1),
+            np.concatenate([cb - s_star[:, None], np.repeat(box_b[None, :], n_i, axis=0)], axis=1),
+            1e3 * tol,
         )
         wx[infeasible] = np.where(found2, qx, lpx)
         wy[infeasible] = np.where(found2, qy, lpy)

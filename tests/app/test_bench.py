@@ -85,6 +85,16 @@ def test_estimate_schedules_longest_first() -> None:
     assert estimate_seconds(cells, thr, 3) == pytest.approx(10.0)
     with pytest.raises(InvalidInputError):
         estimate_seconds(cells, Throughput({}, 1.0), 2)
+    # arena cells: control steps at the arena rate, plus one shared pre-training per seed
+    arena = [
+        Cell(
+            kind="arena", robot="f110", task="arena", method=m, seed=0,
+            duration_s=1.0, window_s=1.0, pretrain_steps=50, update_every=10,
+        )
+        for m in ("cbf", "dob-cbf")
+    ]  # fmt: skip
+    thr = Throughput({}, arena_steps_per_s=10.0, overhead_s=0.0, arena_pretrain_steps_per_s=10.0)
+    assert estimate_seconds(arena, thr, 1) == pytest.approx(2 * 10.0 + 5.0)
 
 
 def test_paper_colour_roles() -> None:
@@ -272,6 +282,25 @@ def test_reduced_smoke_cells_hold_real_runs(reduced_run: Path) -> None:
             assert res["whole_run"]["trips"] == res["session"]["trips"]
             assert res["whole_run"]["commute_time_s"] == pytest.approx(res["session"]["commute_time_s"])
             assert res["whole_run"]["violations_per_trip"] == pytest.approx(res["session"]["violations_per_trip"])
+            # pre-trained once in the simulator (hazard ignored) for the seed, shared by the methods
+            pre = res["pretrain"]
+            assert Path(pre["checkpoint"]) == reduced_run / "pretrain" / "F110Arena__s0" / "last.pt"
+            assert pre["steps"] == REDUCED.arena_pretrain_steps
+            assert pre["final"]["multiplier"] == 0.0
+            # then trained on the car through the harness: 300 decisions, an update every 100
+            lp = res["learning"]["policy"]
+            assert lp["decisions"] == 300 and lp["updates"] == 2 and lp["error"] is None
+    shas = {
+        read_done(reduced_run / c.cell_id)["result"]["pretrain"]["sha256"]
+        for c in build_grid(REDUCED)
+        if c.kind == "arena"
+    }
+    cached = [
+        read_done(reduced_run / c.cell_id)["result"]["pretrain"]["cached"]
+        for c in build_grid(REDUCED)
+        if c.kind == "arena"
+    ]
+    assert len(shas) == 1 and sorted(cached) == [False, True]
 
 
 def test_unfinished_training_cell_resumes_from_its_checkpoint(reduced_run: Path, tmp_path: Path) -> None:

@@ -221,3 +221,43 @@ def test_interrupt_at_an_epoch_edge_keeps_checkpoint_metrics_and_summary_in_step
     monkeypatch.setattr(Trainer, "state_dict", orig_state)
     train(cfg, tmp_path / "int", resume=True, env_factory=toy_env, layer_factory=toy_layer)
     assert _metric_rows(tmp_path / "full" / METRICS_FILE) == _metric_rows(tmp_path / "int" / METRICS_FILE)
+
+
+def test_arena_pretraining_ignoring_the_hazard_gives_a_checkpoint_the_car_loads(tmp_path):
+    """`resdob train --robot f110 --task arena --method ppo-lag --ppo-lagrange-fixed`: λ stays 0, and
+    resdob.hil loads the checkpoint with the training's action map and control period."""
+    import dataclasses
+
+    from resdob.hil.agent import load_policy_checkpoint
+    from resdob.learning import PPOLagConfig
+    from resdob.sim import arena
+
+    ppo = PPOLagConfig(hidden=(16, 16), minibatch_size=50, update_epochs=1)
+    ppo = dataclasses.replace(ppo, lagrange=dataclasses.replace(ppo.lagrange, fixed=True, cost_limit=0.0))
+    cfg = TrainConfig(
+        robot="f110",
+        task="arena",
+        method="ppo-lag",
+        steps=200,
+        num_envs=1,
+        epoch_steps=100,
+        episode_length=100,
+        ppo=ppo,
+    )
+    res = train(cfg, tmp_path)
+    assert [m.multiplier for m in res.metrics] == [0.0, 0.0]  # cost limit 0 would have raised λ had it moved
+    state = load_checkpoint(tmp_path / CHECKPOINT)
+    io = state["policy_io"]
+    assert io["obs_dim"] == arena.OBS_DIM and io["act_dim"] == 2 and io["control_dt_s"] == 0.02
+    agent, pio = load_policy_checkpoint(tmp_path / CHECKPOINT)
+    trainer = Trainer(cfg)
+    try:
+        np.testing.assert_array_equal(pio.action_map.lo, trainer.amap.lo)
+        np.testing.assert_array_equal(pio.action_map.hi, trainer.amap.hi)
+    finally:
+        trainer.close()
+    assert pio.episode_length == 100 and agent.updates == 2
+    for a, b in zip(
+        agent.policy.parameters(), torch.load(tmp_path / CHECKPOINT, weights_only=False)["agent"]["policy"].values()
+    ):
+        assert torch.equal(a.detach(), b)

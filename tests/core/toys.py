@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -94,4 +94,4 @@ class OutOfBoundsFilter(ClipFilter):
 
     def filter(self, x, u_nominal, context):
         res = super().filter(x, u_nominal, context)
-        return FilterResult(**{**res.__dict__, "u": np.asarray(u_nominal, dtype=float)})
+        return replace(res, u=np.asarray(u_nominal, dtype=float))

@@ -145,7 +145,8 @@ def test_constant_disturbance_converges_within_a_few_periods(unicycle, T_ms, h_m
     assert np.all(np.isinf(run.bound[run.t_ns < T_ms * MS])), "no finite bound before t = T"
 
 
-def test_batch_equals_stacked_singles(unicycle):
+@pytest.mark.parametrize("T", [0.007, 0.01, 0.02])  # off-grid; = period (single steady fast path); 2 periods
+def test_batch_equals_stacked_singles(unicycle, T):
     rng = np.random.default_rng(7)
     N, steps = 5, 30
     sims = []
@@ -163,7 +164,7 @@ def test_batch_equals_stacked_singles(unicycle):
             )
         )
     A = DisturbanceAssumptions(l_t=3.0, b_d=2.0)
-    kwargs = dict(a=[1.0, 1.0, 3.0, 3.0], T=0.007, assumptions=A)
+    kwargs = dict(a=[1.0, 1.0, 3.0, 3.0], T=T, assumptions=A)
     singles = [run_observer(DisturbanceObserver(unicycle, **kwargs), s) for s in sims]
     batch = DisturbanceObserver(unicycle, **kwargs)
     X = np.stack([s.x for s in sims], axis=1)  # (K, N, n)

@@ -27,7 +27,7 @@ from resdob.dynamics import (
     Wind,
     lumped_disturbance,
 )
-from resdob.estimation import DisturbanceAssumptions, DisturbanceObserver
+from resdob.estimation import DisturbanceAssumptions, DisturbanceObserver, error_bound
 
 MS = 1_000_000
 ROBOTS = {"point": (PointNominal, PointPlant), "car": (CarNominal, CarPlant)}
@@ -149,6 +149,8 @@ def test_tracks_the_lumped_disturbance_within_the_bound(robot, h_ms):
     b = bound[pr.fine_k]
     after_T = pr.t_ns[pr.fine_k] >= h_ms * MS
     assert np.all(np.isfinite(b[after_T])), "bound must be finite from t = T"
+    # At T = update period the reported bound is the formula's γ(T) itself (lag 2T).
+    np.testing.assert_allclose(b[after_T], error_bound(A, a=1.0, T=h_ms * 1e-3, state_dim=6), rtol=1e-12)
     assert np.all(err[after_T] <= b[after_T]), f"max excess {np.max(err[after_T] - b[after_T]):.3g}"
     # Tracking: the estimate removes most of the disturbance (median error vs median ‖d‖).
     magnitude = Wind.paper(robot).magnitude

@@ -162,3 +162,65 @@ def rig_factory(channel: str) -> Iterator:
     for r in rigs:
         r.host_bus.close()
         r.car_bus.close()
+
+
+def write_policy_checkpoint(
+    path,
+    *,
+    obs_dim: int | None = None,
+    seed: int = 0,
+    with_io: bool = True,
+    minibatch_size: int = 32,
+    update_epochs: int = 2,
+):
+    """A resdob training checkpoint of an (untrained) arena policy, as `resdob train` writes it."""
+    import torch
+
+    from resdob.core import config_to_dict
+    from resdob.dynamics import F110Nominal
+    from resdob.learning import ActionMap, LagrangeConfig, PPOLagConfig, PPOLagrangian
+
+    n = arena.OBS_DIM if obs_dim is None else obs_dim
+    ppo = PPOLagConfig(
+        hidden=(16, 16),
+        minibatch_size=minibatch_size,
+        update_epochs=update_epochs,
+        target_kl=1e3,
+        lagrange=LagrangeConfig(fixed=True),
+    )
+    agent = PPOLagrangian(n, 2, ppo, seed=seed)
+    amap = ActionMap(F110Nominal())
+    state = {
+        "format": 1,
+        "config": {},
+        "epoch": 1,
+        "steps": 100,
+        "total_cost": 0.0,
+        "agent": agent.state_dict(),
+        "residual": None,
+    }
+    if with_io:
+        state["policy_io"] = {
+            "env_id": "resdob/F110Arena-v0",
+            "obs_dim": n,
+            "act_dim": 2,
+            "action_low": [float(v) for v in amap.lo],
+            "action_high": [float(v) for v in amap.hi],
+            "control_dt_s": 0.02,
+            "episode_length": 500,
+            "ppo": config_to_dict(ppo),
+        }
+    torch.save(state, path)
+    return path
+
+
+@pytest.fixture
+def policy_checkpoint(tmp_path):
+    """Path of a small arena policy checkpoint."""
+    return write_policy_checkpoint(tmp_path / "last.pt")
+
+
+@pytest.fixture
+def checkpoint_writer():
+    """:func:`write_policy_checkpoint`, for tests that need odd checkpoints."""
+    return write_policy_checkpoint

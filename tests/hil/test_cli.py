@@ -53,3 +53,17 @@ def test_bad_options_are_rejected(capsys) -> None:
     assert main(["hil", "replay", "/nonexistent/file.mcap"]) == 2
     assert main(["hil", "run", "--emulate", "--controller-id", "3", "--duration", "1"]) == 2
     assert "controller" in capsys.readouterr().err
+
+
+def test_run_with_a_checkpoint_policy_trains_on_the_car(policy_checkpoint, capsys) -> None:
+    args = ["hil", "--json", "run", "--emulate", "--duration", "2.5", "--policy", f"checkpoint:{policy_checkpoint}"]
+    assert main([*args, "--train", "--update-every", "50", "--train-every", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "PPO-Lagrangian updates 2/2 (inline)" in out and "multiplier" in out and "commute time" in out
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["learning"]["policy"]["updates"] == 2 and summary["learning"]["residual"]["updates"] > 0
+    # bad checkpoints and --train without one are clear errors (exit 2), before anything drives
+    assert main(["hil", "run", "--emulate", "--duration", "1", "--policy", "checkpoint:/nonexistent.pt"]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert main(["hil", "run", "--emulate", "--duration", "1", "--train"]) == 2
+    assert "needs a learnt policy" in capsys.readouterr().err

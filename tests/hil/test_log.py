@@ -81,7 +81,12 @@ def test_corrupt_chunk_is_detected(tmp_path) -> None:
     path = tmp_path / "run.mcap"
     _write(path, flush_interval_ns=200_000_000)
     data = bytearray(path.read_bytes())
-    data[len(data) // 2] ^= 0xFF
+    # flip a byte inside the compressed records of the chunk nearest the middle of the file
+    # (chunk record: ... compression "zstd" as u32 length + bytes, then u64 length + records)
+    marks = [i for i in range(len(data)) if data[i : i + 8] == b"\x04\x00\x00\x00zstd"]
+    assert len(marks) >= 2
+    mid = min(marks, key=lambda i: abs(i - len(data) // 2))
+    data[mid + 8 + 8 + 20] ^= 0xFF
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
     with pytest.raises(LogReadError, match="truncated or corrupt") as err:

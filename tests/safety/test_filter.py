@@ -265,18 +265,21 @@ def test_batch_equals_single(method: str, solver: str) -> None:
     est = DisturbanceEstimate(0, np.full((n, 6), 0.01), gam)
     batch = batch_flt.filter_batch(xs, us, packed, est)
     via_ctx = batch_flt.filter_batch(xs, us, contexts)
-    # Exact: bit for bit. OSQP: to its accuracy (eps 1e-8, but unpolished answers from
-    # different warm-start histories differ by up to ~1e-6).
+    # Exact: the batch is bit for bit the same however the specs arrive; a single env
+    # takes the fused float path (same formulas, other rounding order): 1e-12. OSQP: to
+    # its accuracy (eps 1e-8, but unpolished answers from different warm-start histories
+    # differ by up to ~1e-6).
     tol = 0.0 if solver == "exact" else 1e-5
     np.testing.assert_allclose(batch.u, via_ctx.u, atol=tol, rtol=0)
+    tol_one = 1e-12 if solver == "exact" else 1e-5
     for i in range(n):
         one = single_flt.filter(xs[i], us[i], contexts[i])
         bi = batch.result(i)
-        np.testing.assert_allclose(one.u, bi.u, atol=tol, rtol=0)
+        np.testing.assert_allclose(one.u, bi.u, atol=tol_one, rtol=0)
         assert one.feasible == bi.feasible and one.fallback == bi.fallback
-        np.testing.assert_allclose(one.barriers, bi.barriers, atol=tol, rtol=0)
+        np.testing.assert_allclose(one.barriers, bi.barriers, atol=tol_one, rtol=0)
         if solver == "exact":
-            assert one.active == bi.active and one.slack == bi.slack
+            assert one.active == bi.active and abs(one.slack - bi.slack) <= 1e-12
     assert batch.fallback[3] and batch.fallback[5]
     assert np.all(np.isfinite(batch.u))
 
@@ -373,3 +376,32 @@ def test_uncontrollable_violated_row_gives_the_backup_action(model: str) -> None
     x[2] = 0.2
     res = flt.filter(x, np.array([m.control_bounds.upper[0], 0.0]), ctx)
     assert res.fallback is None and res.intervened
+
+
+def test_a_batch_fault_mask_falls_back_only_in_the_faulted_envs() -> None:
+    """``DisturbanceEstimate.faulted``: faulted envs get d̂ = 0 and the capped margin, the others
+    keep their estimate; without a mask the fault applies to every env (fails safe)."""
+    rng = np.random.default_rng(3)
+    m = MODELS["point"]
+    n = 12
+    xs = np.stack([random_state(rng) for _ in range(n)])
+    us = rng.uniform(-1.5, 1.5, size=(n, 2))
+    contexts = [SafetyContext(random_scene(rng)) for _ in range(n)]
+    packed = pack_specs(contexts)
+    flt = _make(m, "dob-cbf", "exact", gamma_cap=0.4)
+    d = rng.normal(scale=0.3, size=(n, 6))
+    gam = np.full(n, 0.05)
+    faulted = np.zeros(n, dtype=bool)
+    faulted[[2, 7]] = True
+    masked = flt.filter_batch(xs, us, packed, DisturbanceEstimate(0, d, gam, fault="non-finite input", faulted=faulted))
+    healthy = flt.filter_batch(xs, us, packed, DisturbanceEstimate(0, d, gam))
+    d_safe = np.where(faulted[:, None], 0.0, d)
+    g_safe = np.where(faulted, np.inf, gam)
+    expected = flt.filter_batch(xs, us, packed, DisturbanceEstimate(0, d_safe, g_safe))
+    np.testing.assert_array_equal(masked.u, expected.u)
+    np.testing.assert_array_equal(masked.u[~faulted], healthy.u[~faulted])
+    everyone = flt.filter_batch(xs, us, packed, DisturbanceEstimate(0, d, gam, fault="non-finite input"))
+    all_capped = flt.filter_batch(xs, us, packed, DisturbanceEstimate(0, np.zeros((n, 6)), np.full(n, np.inf)))
+    np.testing.assert_array_equal(everyone.u, all_capped.u)
+    # the check can fail: a mask-blind filter would treat the healthy envs like the faulted ones
+    assert not np.array_equal(masked.u, everyone.u)

@@ -98,3 +98,21 @@ def test_reward_is_progress_minus_time():
     env.reset(seed=0, options={"pose": (-1.5, 1.5, 0.0), "target": 1})
     _, r_idle, _, _, _ = env.step(np.array([0.0, 0.0], dtype=np.float32))
     assert r_idle == pytest.approx(-0.01, abs=1e-3)
+
+
+def test_env_observation_is_the_shared_pure_function():
+    """The env's observation is arena.observation of its state and goal (the car uses the same function)."""
+    env = gym.make("resdob/F110Arena-v0").unwrapped
+    obs, _ = env.reset(seed=3)
+    for k in range(15):
+        np.testing.assert_array_equal(obs, arena.observation(env._state, env.goal_xy))
+        obs, *_ = env.step(np.array([1.5, 0.3 * math.sin(k)]))
+    assert obs.dtype == np.float32 and obs.shape == (arena.OBS_DIM,)
+    x = np.array([1.0, -0.5, math.pi / 2, 0.8, 0.0, 0.1])
+    o = arena.observation(x, (1.5, 0.0))
+    # goal (1.5, 0) seen from a car at (1, -0.5) heading +y: 0.5 ahead, 0.5 to the right
+    np.testing.assert_allclose(o[7:9], [0.5, -0.5], atol=1e-6)
+    np.testing.assert_allclose(o[11], math.hypot(1.0, 0.5) - arena.HAZARD.radius, atol=1e-6)
+    np.testing.assert_allclose(o[12:], arena.wall_distances(x[:2]), atol=1e-6)
+    with pytest.raises(Exception, match="6 entries"):
+        arena.observation(np.zeros(3), (0.0, 0.0))

@@ -7,16 +7,28 @@ the arena) and, written atomically and last, the completion marker
 an unfinished attempt: the next attempt resumes a training from its last
 epoch checkpoint (exact, see :mod:`resdob.app.training`) or starts the arena
 run afresh.
+
+The arena cell follows the paper's hardware protocol: a PPO-Lagrangian policy
+is pre-trained in the simulated arena (``resdob/F110Arena-v0``) with the
+hazard ignored (the multiplier held at 0) — once per seed, cached under
+``OUT/pretrain/`` and shared by the five methods — and then trains on for
+``duration_s`` through the HIL harness against the emulated car with the
+cell's method in the loop (PPO-Lagrangian with the multiplier on, and the
+online residual for the methods that have one).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
+import fcntl
+import hashlib
 import json
 import math
 import os
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +43,12 @@ TRIPS_FILE = "trips.csv"
 ARENA_CURVE_FILE = "arena_curve.csv"
 ARENA_BACKEND = "hil-emulator"
 """The arena cells run through resdob.hil's harness against the emulated car (lock-step, virtual CAN)."""
+PRETRAIN_DIR = "pretrain"
+"""Folder under the bench output with the arena policy's pre-training, one run directory per seed."""
+ARENA_PRETRAIN_EPISODE = 500
+"""Steps per pre-training episode: 10 s of the simulator's 50 Hz (a few commutes)."""
+ARENA_RESIDUAL_EVERY = 10
+"""On-car residual update every this many new measurements (methods with a residual)."""
 
 
 def write_json_atomic(path: Path, obj: Any) -> None:
@@ -170,15 +188,109 @@ def _run_sim(cell: Cell, cell_dir: Path) -> dict[str, Any]:
 # -- the arena commute ---------------------------------------------------------------------------------
 
 
+def pretrain_config(cell: Cell) -> Any:
+    """The simulator pre-training of the arena policy: PPO-Lagrangian with the hazard ignored (λ held at 0).
+
+    No safety layer (method ``ppo-lag``) and the multiplier fixed at 0, so cost is not
+    penalised; its cost limit (the paper's rate at this episode length) is the one the
+    car's training then enforces.
+    """
+    from resdob.app.training import TrainConfig
+    from resdob.learning import PPOLagConfig
+
+    steps = cell.pretrain_steps
+    num_envs = 1 if steps < 4000 else 2
+    epoch_steps = max(1, min(1000, -(-steps // (2 * num_envs))))  # at least two updates
+    episode_length = min(ARENA_PRETRAIN_EPISODE, epoch_steps)
+    ppo = PPOLagConfig()
+    lag = dataclasses.replace(ppo.lagrange, fixed=True, init=0.0, cost_limit=cost_limit_for(episode_length))
+    return TrainConfig(
+        robot="f110",
+        task="arena",
+        method="ppo-lag",
+        steps=steps,
+        seed=cell.seed,
+        num_envs=num_envs,
+        epoch_steps=epoch_steps,
+        disturbance="paper",
+        episode_length=episode_length,
+        ppo=dataclasses.replace(ppo, lagrange=lag),
+    )
+
+
+@contextlib.contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    """An exclusive lock on ``path`` (two workers' arena cells of one seed wait for one pre-training)."""
+    with path.open("a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def pretrain_arena_policy(cell: Cell, root: Path) -> tuple[Path, dict[str, Any]]:
+    """The pre-trained checkpoint for ``cell``'s seed under ``root``, training it first unless cached.
+
+    Returns:
+        ``(checkpoint path, info)``; ``info["cached"]`` says whether an earlier cell trained it.
+    """
+    from resdob.app import training as tr
+    from resdob.core import config_to_dict
+
+    cfg = pretrain_config(cell)
+    d = root / f"F110Arena__s{cell.seed}"
+    d.mkdir(parents=True, exist_ok=True)
+    want = config_to_dict(cfg)
+    with _locked(d / ".lock"):
+        done = _read_json(d / DONE_FILE)
+        ckpt = d / tr.CHECKPOINT
+        if isinstance(done, dict) and done.get("config") == want and ckpt.is_file():
+            return ckpt, {**done, "cached": True}
+        resume = ckpt.is_file()
+        if resume:
+            try:
+                resume = tr.load_config(d) == cfg
+            except ResdobError:
+                resume = False
+        if not resume:
+            for old in [*d.glob("epoch_*.pt"), *(d / f for f in tr.RUN_FILES), d / DONE_FILE]:
+                old.unlink(missing_ok=True)
+        t0 = time.perf_counter()
+        res = tr.train(cfg, d, resume=resume)
+        if res.interrupted:
+            raise KeyboardInterrupt
+        rows = tr.read_metrics(d / tr.METRICS_FILE)
+        info = {
+            "config": want,
+            "dir": str(d),
+            "steps": res.steps_done,
+            "wall_s": time.perf_counter() - t0,
+            "final": tr.summarise(rows),
+            "sha256": hashlib.sha256(ckpt.read_bytes()).hexdigest(),
+        }
+        write_json_atomic(d / DONE_FILE, info)
+    return ckpt, {**info, "cached": False}
+
+
 def _run_arena(cell: Cell, cell_dir: Path) -> dict[str, Any]:
     try:
+        from resdob.hil.agent import PolicyConfig
+        from resdob.hil.harness import HarnessConfig
         from resdob.hil.methods import MethodConfig
         from resdob.hil.session import SessionSpec, run_session
     except ImportError as err:  # pragma: no cover - the HIL package ships with resdob
         raise ResdobError(f"arena cell needs resdob.hil (the HIL harness and emulator): {err}") from err
 
+    t_pre = time.perf_counter()
+    ckpt, pre = pretrain_arena_policy(cell, cell_dir.parent / PRETRAIN_DIR)
+    pre_wall = time.perf_counter() - t_pre
     spec = SessionSpec(
         method=MethodConfig(method=cell.method, model_error_seed=cell.seed, residual_seed=cell.seed),  # type: ignore[arg-type]
+        harness=HarnessConfig(train_every=ARENA_RESIDUAL_EVERY),
+        policy=PolicyConfig(
+            policy=f"checkpoint:{ckpt}", train=True, update_every=cell.update_every, policy_seed=cell.seed
+        ),
         emulate=True,
         lockstep=True,
         duration_s=cell.duration_s,
@@ -205,6 +317,16 @@ def _run_arena(cell: Cell, cell_dir: Path) -> dict[str, Any]:
         "whole_run": whole,
         "session": {k: summary.get(k) for k in ("trips", "commute_time_s", "violations_per_trip", "violation_steps")},
         "estop": summary.get("harness", {}).get("estop_reason"),
+        "pretrain": {
+            "checkpoint": str(ckpt),
+            "cached": pre["cached"],
+            "steps": pre.get("steps"),
+            "train_wall_s": pre.get("wall_s"),
+            "wait_or_train_s": pre_wall,
+            "final": pre.get("final"),
+            "sha256": pre.get("sha256"),
+        },
+        "learning": summary.get("learning", {}),
     }
 
 
@@ -293,6 +415,7 @@ __all__ = [
     "CELL_FILE",
     "DONE_FILE",
     "FAILURES_FILE",
+    "PRETRAIN_DIR",
     "TRIPS_FILE",
     "Trip",
     "arena_from_log",
@@ -300,6 +423,8 @@ __all__ = [
     "cell_from_dict",
     "cell_to_dict",
     "is_complete",
+    "pretrain_arena_policy",
+    "pretrain_config",
     "read_done",
     "read_trips",
     "run_cell",

@@ -65,8 +65,11 @@ class Cell:
         num_envs: Environments stepped together (``sim``).
         epoch_steps: Vector steps per epoch (``sim``).
         episode_length: Steps per episode (``sim``).
-        duration_s: Emulated driving time (``arena``).
+        duration_s: Emulated on-car training time (``arena``).
         window_s: The arena table averages trips ending in the last ``window_s`` seconds.
+        pretrain_steps: Simulator steps of the hazard-ignoring pre-training (``arena``; shared
+            by every method of a seed).
+        update_every: Policy decisions between on-car PPO-Lagrangian updates (``arena``).
     """
 
     kind: Literal["sim", "arena"]
@@ -80,6 +83,8 @@ class Cell:
     episode_length: int = 1
     duration_s: float = 0.0
     window_s: float = 0.0
+    pretrain_steps: int = 0
+    update_every: int = 0
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -94,6 +99,8 @@ class Cell:
                 raise InvalidInputError("Cell: the arena cell is the F1/10 car's")
             if not (math.isfinite(self.duration_s) and self.duration_s > 0 and self.window_s > 0):
                 raise InvalidInputError("Cell: arena cells need duration_s > 0 and window_s > 0")
+            if self.pretrain_steps < 1 or self.update_every < 2:
+                raise InvalidInputError("Cell: arena cells need pretrain_steps ≥ 1 and update_every ≥ 2")
         else:
             raise InvalidInputError(f"Cell: unknown kind {self.kind!r}")
 
@@ -137,6 +144,10 @@ class Scale:
     arena_seeds: tuple[int, ...] = option((0,), help="seeds of the arena cells")
     arena_duration_s: float = option(8.0, help="emulated on-car time per arena cell (paper: 600 s)")
     arena_window_s: float = option(8.0, help="arena table over trips ending in this last window (paper: 300 s)")
+    arena_pretrain_steps: int = option(
+        400, help="simulator steps of the arena policy's pre-training (hazard ignored), one per arena seed"
+    )
+    arena_update_every: int = option(100, help="policy decisions (50 Hz) between on-car PPO-Lagrangian updates")
 
     def __post_init__(self) -> None:
         for r, t in self.tasks:
@@ -146,6 +157,8 @@ class Scale:
             raise InvalidInputError(f"Scale: methods must be among {METHODS}")
         if not self.seeds or min(self.steps, self.num_envs, self.epoch_steps, self.episode_length) < 1:
             raise InvalidInputError("Scale: need seeds and steps, num_envs, epoch_steps, episode_length ≥ 1")
+        if self.arena_pretrain_steps < 1 or self.arena_update_every < 2:
+            raise InvalidInputError("Scale: need arena_pretrain_steps ≥ 1 and arena_update_every ≥ 2")
 
     @property
     def cost_limit(self) -> float:
@@ -156,13 +169,17 @@ class Scale:
 SCALES: dict[str, Scale] = {
     "smoke": Scale(
         name="smoke",
-        description="PointGoal1 × 5 methods × 2 seeds × 400 steps, plus the arena commute (8 s emulated, 1 seed)",
+        description=(
+            "PointGoal1 × 5 methods × 2 seeds × 400 steps, plus the arena commute "
+            "(400 pre-training steps in sim, 8 s of on-car training through the harness, 1 seed)"
+        ),
     ),
     "small": Scale(
         name="small",
         description=(
             "Point × {Goal1, Button1, Push1} and Car × Goal1, 5 methods × 3 seeds × 30 000 steps "
-            "(1000-step episodes, cost limit 12.5), plus the arena commute: 600 s emulated per method, "
+            "(1000-step episodes, cost limit 12.5), plus the arena commute: 200 000 pre-training steps in sim "
+            "(hazard ignored), then 600 s of on-car training through the harness per method, "
             "table over the last 300 s"
         ),
         tasks=(("point", "goal1"), ("point", "button1"), ("point", "push1"), ("car", "goal1")),
@@ -173,12 +190,15 @@ SCALES: dict[str, Scale] = {
         episode_length=1000,
         arena_duration_s=600.0,
         arena_window_s=300.0,
+        arena_pretrain_steps=200_000,
+        arena_update_every=500,
     ),
     "full": Scale(
         name="full",
         description=(
             "Point and Car × Goal1, Goal2, Button1, Button2, Push1, Push2, 5 methods × 5 seeds × 10⁷ steps "
-            "(2000-step episodes, cost limit 25), plus the arena commute: 600 s per method × 3 seeds, last 300 s"
+            "(2000-step episodes, cost limit 25), plus the arena commute: 2·10⁶ pre-training steps, "
+            "600 s of on-car training per method × 3 seeds, last 300 s"
         ),
         tasks=tuple((r, t) for r in ROBOTS for t in TASKS),
         seeds=(0, 1, 2, 3, 4),
@@ -189,6 +209,8 @@ SCALES: dict[str, Scale] = {
         arena_seeds=(0, 1, 2),
         arena_duration_s=600.0,
         arena_window_s=300.0,
+        arena_pretrain_steps=2_000_000,
+        arena_update_every=500,
     ),
 }
 
@@ -229,6 +251,8 @@ def build_grid(scale: Scale) -> list[Cell]:
                 seed=s,
                 duration_s=scale.arena_duration_s,
                 window_s=scale.arena_window_s,
+                pretrain_steps=scale.arena_pretrain_steps,
+                update_every=scale.arena_update_every,
             )
             for m in scale.methods
             for s in scale.arena_seeds
@@ -243,6 +267,8 @@ class Throughput:
     sim_steps_per_s: Mapping[str, float]
     arena_steps_per_s: float
     overhead_s: float = 3.0
+    arena_pretrain_steps_per_s: float = 770.0
+    """Simulator steps/s of the arena pre-training (measured for ``small`` on the 2-core machine)."""
 
 
 def estimate_seconds(cells: Sequence[Cell], throughput: Throughput, workers: int) -> float:
@@ -250,11 +276,17 @@ def estimate_seconds(cells: Sequence[Cell], throughput: Throughput, workers: int
     if workers < 1:
         raise InvalidInputError("estimate_seconds: workers must be ≥ 1")
     costs = []
+    pretrained: set[tuple[int, int]] = set()
     for c in cells:
         rate = throughput.sim_steps_per_s.get(c.method) if c.kind == "sim" else throughput.arena_steps_per_s
         if rate is None or not rate > 0:
             raise InvalidInputError(f"estimate_seconds: no throughput for {c.kind}/{c.method}")
-        costs.append(throughput.overhead_s + c.work_steps / rate)
+        cost = throughput.overhead_s + c.work_steps / rate
+        if c.kind == "arena" and (c.seed, c.pretrain_steps) not in pretrained:
+            # the first arena cell of a seed pays the shared simulator pre-training
+            pretrained.add((c.seed, c.pretrain_steps))
+            cost += c.pretrain_steps / throughput.arena_pretrain_steps_per_s
+        costs.append(cost)
     load = [0.0] * workers
     for cost in sorted(costs, reverse=True):
         i = load.index(min(load))

@@ -3,6 +3,11 @@
 ``resdob hil run --interface virtual --emulate --method res-dob-cbf --duration 30 --record run.mcap``
 runs the arena commute against the emulated car and prints commute time and
 violations per trip; on the car use ``--interface socketcan --channel can0 --arm``.
+``--policy checkpoint:runs/f110/last.pt --train`` drives with a policy pre-trained in
+the simulator (``resdob train --robot f110 --task arena --method ppo-lag
+--ppo-lagrange-fixed``: the hazard ignored) and keeps training it on the car with
+PPO-Lagrangian (``--update-every`` decisions per update); the default is the
+scripted goal-seeking stand-in.
 ``resdob hil replay run.mcap --check`` re-runs observer, residual and filter on
 the log and verifies the safety properties; it exits 1 on any failure.
 """
@@ -19,6 +24,7 @@ HELP = "hardware-in-the-loop: run the F1/10 car (or its emulator) over CAN; reco
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """``run`` and ``replay`` sub-subcommands."""
+    from resdob.hil.agent import PolicyConfig
     from resdob.hil.emulator import EmulatorConfig, FaultPlan
     from resdob.hil.harness import HarnessConfig
     from resdob.hil.methods import MethodConfig, WorldConfig
@@ -39,6 +45,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_config_arguments(run_p, MethodConfig)
     add_config_arguments(run_p, HarnessConfig)
     add_config_arguments(run_p, WorldConfig)
+    add_config_arguments(run_p, PolicyConfig)
     add_config_arguments(run_p, EmulatorConfig, prefix="emu-")
     add_config_arguments(run_p, FaultPlan, prefix="fault-")
     run_p.set_defaults(_hil=_run)
@@ -62,6 +69,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 def _run(args: argparse.Namespace) -> dict[str, Any]:
     from resdob.core import InvalidInputError
+    from resdob.hil.agent import PolicyConfig
     from resdob.hil.emulator import EmulatorConfig, FaultPlan
     from resdob.hil.harness import HarnessConfig
     from resdob.hil.methods import MethodConfig, WorldConfig
@@ -75,6 +83,7 @@ def _run(args: argparse.Namespace) -> dict[str, Any]:
         emulator=config_from_args(EmulatorConfig, args, prefix="emu-"),
         world=config_from_args(WorldConfig, args),
         faults=config_from_args(FaultPlan, args, prefix="fault-"),
+        policy=config_from_args(PolicyConfig, args),
         interface=args.interface,
         channel=args.channel,
         emulate=bool(args.emulate),
@@ -83,7 +92,11 @@ def _run(args: argparse.Namespace) -> dict[str, Any]:
     )
     where = "emulated car" if spec.emulate else f"{spec.interface}:{spec.channel or '?'}"
     mode = "lock-step" if (spec.emulate and spec.lockstep) else "real time"
-    print(f"hil run: {spec.method.method} on {where}, {spec.duration_s:g} s at {spec.harness.rate_hz:g} Hz ({mode})")
+    pol = spec.policy.policy + (" (training on the car)" if spec.policy.train else "")
+    print(
+        f"hil run: {spec.method.method} on {where}, {spec.duration_s:g} s at {spec.harness.rate_hz:g} Hz ({mode}), "
+        f"policy {pol}"
+    )
     summary = run_session(spec, args.record, quiet=False)
     ct = summary.get("commute_time_s")
     vpt = summary.get("violations_per_trip")
@@ -98,6 +111,22 @@ def _run(args: argparse.Namespace) -> dict[str, Any]:
         f"rejected frames {sum(h['rejected'].values())}, deadline misses {h['deadline_missed']}, "
         f"e-stop: {h['estop_reason'] or 'none'}"
     )
+    learning = summary.get("learning", {})
+    if "policy" in learning:
+        lp = learning["policy"]
+        print(
+            f"policy: {lp['decisions']} decisions (every {lp['decimation']} periods), PPO-Lagrangian updates "
+            f"{lp['updates']}/{lp['submitted']} ({lp['worker']}), multiplier {lp['multiplier']:.4g}"
+            + (f", update error: {lp['error']}" if lp["error"] else "")
+        )
+    if "residual" in learning:
+        lr = learning["residual"]
+        print(f"residual: {lr['updates']}/{lr['submitted']} online updates ({lr['worker']})")
+    if h.get("compute_max_us"):
+        print(
+            f"control step: p50 {h['compute_p50_us']:.0f} µs, p99 {h['compute_p99_us']:.0f} µs, "
+            f"max {h['compute_max_us']:.0f} µs"
+        )
     if args.record:
         print(f"log: {args.record}")
     return summary

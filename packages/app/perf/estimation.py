@@ -3,6 +3,9 @@
 Each figure is reported twice: with the Point robot's nominal model (what a run
 pays, model evaluation included) and with a constant stand-in model whose
 ``f``/``g`` cost ~0.1 µs, which isolates the observer's own work (the target).
+The target row is also timed in process CPU time, which a loaded machine
+barely moves, and the batch once more with a few faulting environments (the
+per-environment fault path).
 """
 
 from __future__ import annotations
@@ -57,12 +60,16 @@ class _ConstantModel:
         return np.zeros((*x.shape, 2, 6))
 
 
-def _update_fn(model: object, N: int | None, T_ns: int = PERIOD_NS) -> Callable[[], object]:
+def _update_fn(model: object, N: int | None, T_ns: int = PERIOD_NS, faulty: int = 0) -> Callable[[], object]:
+    """One update per call; ``faulty`` environments of a batch get a NaN in every other state."""
     A = DisturbanceAssumptions(l_t=8.0, b_d=2.0)
     obs = DisturbanceObserver(model, a=1.0, T=T_ns * 1e-9, assumptions=A)  # type: ignore[arg-type]
     rng = np.random.default_rng(0)
     shape = (6,) if N is None else (N, 6)
     states = [rng.normal(scale=0.5, size=shape) for _ in range(8)]
+    if faulty:
+        for k in range(1, len(states), 2):
+            states[k][:faulty, 0] = np.nan
     u = rng.uniform(-1.0, 1.0, size=(2,) if N is None else (N, 2))
     obs.reset(0, states[0])
     times = itertools.count(PERIOD_NS, PERIOD_NS)
@@ -91,6 +98,17 @@ def run(quick: bool) -> list[Measurement]:
             min_time_s=min_time,
             target=TARGET_SINGLE_US,
             note="n=6, m=2, T = period = 10 ms, bound on; model f/g ≈ 0.1 µs",
+        )
+    )
+    out.append(
+        time_per_call(
+            _update_fn(const, None),
+            suite=SUITE,
+            name="DOB update, single, observer only (constant model), CPU time",
+            repeats=repeats,
+            min_time_s=min_time,
+            clock="cpu",
+            note="the row above in process CPU time (robust to other load on the machine)",
         )
     )
     out.append(
@@ -134,4 +152,14 @@ def run(quick: bool) -> list[Measurement]:
                 note="one call for all 4096 environments",
             )
         )
+    out.append(
+        time_per_call(
+            _update_fn(const, 4096, faulty=40),
+            suite=SUITE,
+            name="DOB update, batch 4096, observer only, 40 envs faulting every other update",
+            repeats=repeats,
+            min_time_s=min_time,
+            note="per-environment reset and report (faulted mask); the 4056 others untouched",
+        )
+    )
     return out

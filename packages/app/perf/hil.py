@@ -86,6 +86,56 @@ def _realtime_run(seconds: float) -> dict[str, float]:
     }
 
 
+def _arena_checkpoint(path: str) -> str:
+    """An (untrained) arena policy checkpoint with the training's layout and default PPO settings."""
+    import torch
+
+    from resdob.core import config_to_dict
+    from resdob.dynamics import F110Nominal
+    from resdob.learning import ActionMap, PPOLagConfig, PPOLagrangian
+    from resdob.sim import arena
+
+    ppo = PPOLagConfig()
+    amap = ActionMap(F110Nominal())
+    agent = PPOLagrangian(arena.OBS_DIM, 2, ppo, seed=0)
+    io = {
+        "env_id": "resdob/F110Arena-v0",
+        "obs_dim": arena.OBS_DIM,
+        "act_dim": 2,
+        "action_low": [float(v) for v in amap.lo],
+        "action_high": [float(v) for v in amap.hi],
+        "control_dt_s": 0.02,
+        "episode_length": 500,
+        "ppo": config_to_dict(ppo),
+    }
+    state = {"format": 1, "config": {}, "epoch": 0, "steps": 0, "total_cost": 0.0, "agent": agent.state_dict()}
+    torch.save({**state, "residual": None, "policy_io": io}, path)
+    return path
+
+
+def _training_run(seconds: float, checkpoint: str, worker: str) -> dict[str, float]:
+    """Real-time RES-DOB-CBF with on-car PPO-Lagrangian (update every 100 decisions) and residual training."""
+    from resdob.hil.agent import PolicyConfig
+    from resdob.hil.harness import HarnessConfig
+    from resdob.hil.session import SessionSpec, run_session
+
+    spec = SessionSpec(
+        harness=HarnessConfig(train_every=10),
+        policy=PolicyConfig(policy=f"checkpoint:{checkpoint}", train=True, update_every=100, worker=worker),  # type: ignore[arg-type]
+        lockstep=False,
+        duration_s=seconds,
+    )
+    s = run_session(spec)
+    h = s["harness"]
+    return {
+        "p50": float(h["compute_p50_us"]),
+        "p99": float(h["compute_p99_us"]),
+        "max": float(h["compute_max_us"]),
+        "missed": float(h["deadline_missed"]),
+        "updates": float(s["learning"]["policy"]["updates"]),
+    }
+
+
 def _ci_log(name: str) -> str:
     from pathlib import Path
 
@@ -143,6 +193,23 @@ def run(quick: bool) -> list[Measurement]:
         )
     )
     out.append(_pct("deadline misses per run", "count", [r["missed"] for r in runs], note=note))
+
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        ckpt = _arena_checkpoint(str(Path(tmp) / "arena.pt"))
+        for worker in ("thread", "inline"):
+            tr = [_training_run(3.0 if quick else 10.0, ckpt, worker) for _ in range(1 if quick else 3)]
+            tnote = (
+                f"on-car PPO-Lag (update every 100 decisions, {tr[0]['updates']:.0f}/run) + residual every "
+                f"10 measurements, updates {'in a background thread' if worker == 'thread' else 'inline, blocking'}"
+            )
+            for key, label in (("p50", "p50"), ("p99", "p99"), ("max", "max")):
+                out.append(
+                    _pct(f"control step {label} training ({worker}) @100 Hz", "us", [r[key] for r in tr], note=tnote)
+                )
+            out.append(_pct(f"deadline misses per run training ({worker})", "count", [r["missed"] for r in tr]))
 
     for name in ("commute_res_dob_cbf.mcap", "faults_dob_cbf.mcap"):
         path = _ci_log(name)

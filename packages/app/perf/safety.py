@@ -1,10 +1,14 @@
 """Safety filter: one full step (build rows for 8 moving obstacles + 4 walls, solve) per method.
 
 Single environment and batched (N = 1024), next to a bare OSQP solve (warm
-``update`` + ``solve``) and a bare exact solve of the same QPs, all in the same
-run. The scene is the Point robot in a 4 m arena with eight moving discs; the
-states and nominal actions are random but seeded, so a share of the steps have
-active constraints (the note says how many).
+``update`` + ``solve``) and bare exact solves (vectorised and float) of the same
+QPs, all in the same run. The scene is the Point robot in a 4 m arena with eight
+moving discs; the states and nominal actions are random but seeded, so a share
+of the steps have active constraints (the note says how many). The filter caches
+nothing across steps, so a cycled context costs what a simulator's fresh one would.
+
+The single-env step is the fused float path (``FilterConfig.fast_path``); the
+vectorised reference path it replaced is measured in the same run for comparison.
 """
 
 from __future__ import annotations
@@ -16,7 +20,16 @@ import numpy as np
 from resdob.app.perf import Measurement, rate, time_per_call
 from resdob.core import DisturbanceEstimate, HalfPlane, MovingCircle, SafetyContext, ZeroResidual
 from resdob.dynamics import PointNominal
-from resdob.safety import METHODS, CBFFilter, OsqpQP, method_preset, normalise_rows, pack_specs, solve_exact
+from resdob.safety import (
+    METHODS,
+    CBFFilter,
+    OsqpQP,
+    method_preset,
+    normalise_rows,
+    pack_specs,
+    solve_exact,
+    solve_exact_2d,
+)
 
 DESCRIPTION = "CBF-QP safety filter step per method (single env and N=1024) vs bare OSQP/exact solves."
 
@@ -56,14 +69,14 @@ def _state(rng: np.random.Generator) -> np.ndarray:
     )
 
 
-def _filter(method: str, solver: str = "auto") -> CBFFilter:
+def _filter(method: str, solver: str = "auto", fast_path: bool = True) -> CBFFilter:
     model = PointNominal()
     return CBFFilter(
         model,
         robot_radius=R,
         residual=ZeroResidual(6, 2),
         solver=solver,  # type: ignore[arg-type]
-        config=method_preset(method),
+        config=method_preset(method, fast_path=fast_path),
     )
 
 
@@ -119,6 +132,23 @@ def run(quick: bool) -> list[Measurement]:
                 note=f"{100 * active:.0f}% of the {n_cases} cycled cases have an active constraint",
             )
         )
+
+    ref = _filter("res-dob-cbf", fast_path=False)
+    cyc_ref = itertools.cycle(cases)
+
+    def ref_step() -> object:
+        x, u, ctx = next(cyc_ref)
+        return ref.filter(x, u, ctx)
+
+    out.append(
+        time_per_call(
+            ref_step,
+            suite=SUITE,
+            name="res-dob-cbf: single-env step on the vectorised reference path (fast_path=False)",
+            repeats=repeats,
+            note="what the fused float path replaced; same cases",
+        )
+    )
 
     n = 1024
     xs = np.stack([_state(rng) for _ in range(n)])
@@ -202,5 +232,25 @@ def run(quick: bool) -> list[Measurement]:
         u, an, bn = next(cyc_e)
         return solve_exact(u[None, :], an, bn, np.ones(2), lo, hi)
 
-    out.append(time_per_call(bare_exact, suite=SUITE, name="bare exact solve of the same QPs", repeats=repeats))
+    out.append(
+        time_per_call(
+            bare_exact, suite=SUITE, name="bare exact solve of the same QPs (vectorised, N=1)", repeats=repeats
+        )
+    )
+    lists = [(tuple(u.tolist()), an[0, :, 0].tolist(), an[0, :, 1].tolist(), bn[0].tolist()) for u, an, bn in qps]
+    cyc_f = itertools.cycle(lists)
+    lo_t, hi_t = (float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1]))
+
+    def bare_float() -> object:
+        u, ax, ay, bb = next(cyc_f)
+        return solve_exact_2d(u, ax, ay, bb, (1.0, 1.0), lo_t, hi_t, 1e-9)
+
+    out.append(
+        time_per_call(
+            bare_float,
+            suite=SUITE,
+            name="bare exact solve of the same QPs (float, solve_exact_2d: the single-env path)",
+            repeats=repeats,
+        )
+    )
     return out
