@@ -32,6 +32,16 @@ a state where no admissible ``u`` exists is a counterexample and the claim is
 reported uncertified. After a solve, the solution is re-checked the same way,
 so a solver "success" on a numerically invalid certificate is caught.
 
+The position rows of ``d̂`` (bounded by ``θ̂_p`` on their own) and the obstacle
+velocity enter the chain only through ``w = d̂_p − v_O`` (``h`` depends on
+``p − c − v_O·t``), so a moving circle in any direction is the static problem
+with two indeterminates ``w``, ``‖w‖ ≤ θ̂_p + V`` (the difference of two balls is
+exactly that ball). To keep the program small: ``ℓ = v·s`` replaces every
+product ``v·s`` (``ℓ − v·s = 0``), ``μ = 1/ρ`` (``ρμ = 1``) replaces the ``ρ``
+denominators, every indeterminate is scaled to ``[−1, 1]`` and its range added
+as redundant linear inequalities — exact rewrites that bring the condition to
+degree 4 (a Psatz degree of 4 instead of 6).
+
 Symmetry: the chain is evaluated on symbolic states, then the robot is placed
 on the ``−X`` axis of a circle at the origin (the wall is ``y = 0``, normal
 ``+Y``): circles and walls are invariant under rigid motions of the world that
@@ -71,6 +81,10 @@ class SosConfig:
     cone: str = option("sos", help="sos (SDP), sdsos (SOCP, cheaper, more conservative) or dsos (LP)")
     strict_margin: float = option(1e-4, help="ε₀: the condition must hold with this margin (numerical safety)")
     samples: int = option(4000, help="states of R re-checked with float arithmetic after a solve")
+    scale: bool = option(True, help="scale each indeterminate with a known range to [-1, 1] before the solve")
+    lift: bool = option(True, help="replace v·s by an indeterminate ℓ (ℓ = v·s): lowers the condition's degree")
+    range_constraints: bool = option(True, help="add each indeterminate's range as (redundant) linear inequalities")
+    inverse_radius: bool = option(True, help="write the condition in ρ and μ = 1/ρ (ρμ = 1) instead of ×ρᵏ")
     seed: int = option(0, help="seed of the sampled re-check")
 
     def __post_init__(self) -> None:
@@ -113,6 +127,9 @@ class CbfScenario:
         psi_layer: When set, the region also has ``ψ₁ ≤ psi_layer``.
         radial_motion: Moving circle only: the obstacle moves along the line of
             centres (towards or away from the robot) instead of in any direction.
+        d_hat_position_bound: ``θ̂_p``: the estimate on the position rows ranges
+            over ``‖(d̂_x, d̂_y)‖ ≤ θ̂_p``, independently of the other rows (the
+            robot's lateral slip and wind drift that the kinematic rows do not model).
     """
 
     name: str
@@ -129,10 +146,21 @@ class CbfScenario:
     obstacle_speed: float = 0.0
     psi_layer: float | None = None
     radial_motion: bool = False
+    d_hat_position_bound: float = 0.0
 
     def __post_init__(self) -> None:
         lo, hi = self.speed_range
-        vals = (self.robot_radius, self.layer, *self.alphas, self.gamma, self.d_hat_bound, lo, hi, self.obstacle_speed)
+        vals = (
+            self.robot_radius,
+            self.layer,
+            *self.alphas,
+            self.gamma,
+            self.d_hat_bound,
+            lo,
+            hi,
+            self.obstacle_speed,
+            self.d_hat_position_bound,
+        )
         if not all(math.isfinite(v) for v in vals) or self.layer <= 0 or lo > hi:
             raise InvalidInputError(f"CbfScenario {self.name}: invalid numbers")
         if len(self.alphas) != 2 or min(self.alphas) <= 0 or self.gamma < 0 or self.d_hat_bound < 0:
@@ -146,11 +174,33 @@ class CbfScenario:
         n = self.model.state_dim
         if any(not 0 <= i < n for i in self.d_hat_channels):
             raise InvalidInputError(f"CbfScenario {self.name}: d_hat_channels outside the state")
+        if self.d_hat_position_bound < 0:
+            raise InvalidInputError(f"CbfScenario {self.name}: d_hat_position_bound must be ≥ 0")
+        if self.d_hat_position_bound > 0 and {0, 1} & set(self.d_hat_channels):
+            raise InvalidInputError(
+                f"CbfScenario {self.name}: position rows are bounded by d_hat_position_bound, not d_hat_channels"
+            )
+        if self.radial_motion and (self.geometry != "moving_circle" or self.d_hat_position_bound > 0):
+            raise InvalidInputError(
+                f"CbfScenario {self.name}: radial_motion is for a moving circle without position-row d̂"
+            )
 
     @property
     def clearance(self) -> float:
         """Centre distance (circle) or wall distance at which ``h = 0``."""
         return self.robot_radius + (self.obstacle_radius if self.geometry != "wall" else 0.0)
+
+    @property
+    def relative_velocity_bound(self) -> float:
+        """``W`` with ``‖d̂_p − v_O‖ ≤ W``: ``θ̂_p + V`` (any direction), else ``θ̂_p``.
+
+        The position rows of ``d̂`` and the obstacle velocity enter the chain only
+        through their difference (``h`` depends on ``p − c − v_O·t``, so
+        ``∂/∂t = −v_O·∂/∂p``), and the set of differences of two balls is the
+        ball of the summed radii: the region over ``w = d̂_p − v_O`` is exact.
+        """
+        moving = self.geometry == "moving_circle" and not self.radial_motion
+        return self.d_hat_position_bound + (self.obstacle_speed if moving else 0.0)
 
     def make_filter(self) -> Any:
         """The project's filter as the checks use it: DOB-CBF preset, no residual, these gains."""
@@ -315,6 +365,8 @@ class _Reduced:
     float_check: Callable[[dict[str, np.ndarray], np.ndarray], np.ndarray]
     pointwise: Callable[[dict[str, np.ndarray]], np.ndarray]
     assumptions: list[str]
+    ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """Known range of each indeterminate on R (used to scale them to [−1, 1])."""
 
 
 _NO_X = np.zeros(0, dtype=object)
@@ -325,8 +377,14 @@ def _eval_reduced(e: Any, vals: dict[str, np.ndarray]) -> np.ndarray:
     return _eval_many(e, _NO_X, np.zeros((n, 0)), vals)
 
 
-def _reduce(sc: CbfScenario) -> _Reduced:
-    """Build the project's HOCBF chain symbolically and reduce it by symmetry."""
+def _reduce(sc: CbfScenario, *, inverse: bool = False, lift: bool = True) -> _Reduced:
+    """Build the project's HOCBF chain symbolically and reduce it by symmetry.
+
+    ``inverse`` adds ``μ = 1/ρ`` (``ρμ = 1``) and writes the condition as a Laurent
+    polynomial in ``ρ``; ``lift`` replaces every product ``v·s`` by an indeterminate
+    ``ℓ = v·s`` (the robot's velocity across the line of centres, ``ℓ − v·s = 0``),
+    which lowers the condition's degree (``‖∂ψ₁/∂p‖²`` carries ``(v·s)²/ρ²``).
+    """
     import pydrake.symbolic as sym
 
     from resdob.core import Circle, DisturbanceEstimate, HalfPlane, MovingCircle, SafetyContext
@@ -376,17 +434,20 @@ def _reduce(sc: CbfScenario) -> _Reduced:
         subs[cx] = sym.Expression(0.0)
         subs[cy] = sym.Expression(0.0)
         subs[cr] = sym.Expression(sc.obstacle_radius)
-        if sc.geometry == "moving_circle":
-            vox, voy = sym.Variable("vox"), sym.Variable("voy")
-            extra["vox"], extra["voy"] = vox, voy
-            subs[cvx] = sym.Expression(vox)
-            subs[cvy] = sym.Expression(0.0) if sc.radial_motion else sym.Expression(voy)
+        if sc.geometry == "moving_circle" and sc.radial_motion:
+            vox = sym.Variable("vox")
+            extra["vox"] = vox
+            subs[cvx], subs[cvy] = sym.Expression(vox), sym.Expression(0.0)
             assumptions.append(
-                f"obstacle velocity constant over the step, ‖v_O‖ ≤ {sc.obstacle_speed} m/s"
-                + (" along the line of centres" if sc.radial_motion else ", any direction")
+                f"obstacle velocity constant over the step, ‖v_O‖ ≤ {sc.obstacle_speed} m/s along the line of centres"
             )
         else:
+            # any direction: v_O enters only through w = d̂_p − v_O (see relative_velocity_bound)
             subs[cvx] = subs[cvy] = sym.Expression(0.0)
+            if sc.geometry == "moving_circle":
+                assumptions.append(
+                    f"obstacle velocity constant over the step, ‖v_O‖ ≤ {sc.obstacle_speed} m/s, any direction"
+                )
         assumptions.append(
             "symmetry: robot on the −X axis of the circle (the claim is invariant under rigid motions of the "
             "world; the sampled re-check applies random ones)"
@@ -399,6 +460,23 @@ def _reduce(sc: CbfScenario) -> _Reduced:
         nx_, ny_, off = chain.params
         subs[nx_], subs[ny_], subs[off] = sym.Expression(0.0), sym.Expression(1.0), sym.Expression(0.0)
         assumptions.append("symmetry: wall y = 0, safe side y ≥ 0 (re-checked under random rigid motions)")
+
+    W = sc.relative_velocity_bound
+    wvars: dict[int, Any] = {}
+    if W > 0:
+        # position rows of d̂ (and the obstacle velocity) as w = d̂_p − v_O, ‖w‖ ≤ W
+        wvars = {0: sym.Variable("wx"), 1: sym.Variable("wy")}
+        for i, wv in wvars.items():
+            subs[chain.offset[i]] = sym.Expression(wv)
+        assumptions.append(
+            f"position rows of d̂: ‖(d̂_x, d̂_y)‖ ≤ {sc.d_hat_position_bound:.4g} m/s"
+            + (
+                f"; with v_O they enter the chain only as w = d̂_p − v_O, ‖w‖ ≤ θ̂_p + V = {W:.4g} "
+                "(exact: h depends on p − c − v_O·t)"
+                if sc.geometry == "moving_circle"
+                else f" (indeterminates w, ‖w‖ ≤ {W:.4g})"
+            )
+        )
 
     def sub(e: Any) -> Any:
         return as_expr(e).Substitute(subs)
@@ -431,6 +509,22 @@ def _reduce(sc: CbfScenario) -> _Reduced:
 
     polys = Polynomializer(trig={th: (c, s)}, positive=set(positive))
     region_ineq: list[Any] = []
+    # μ = 1/ρ as an indeterminate (ρμ = 1): the condition's ρ-denominators become powers of μ
+    inverses: dict[int, Any] = {}
+    ranges: dict[str, tuple[float, float]] = {"c": (-1.0, 1.0), "s": (-1.0, 1.0), "v": (lo, hi)}
+    if "rho" in extra and inverse:
+        rho_v, mu_v = extra["rho"], sym.Variable("mu")
+        inverses[rho_v.get_id()] = mu_v
+        r_lo, r_hi = sc.clearance, sc.clearance + sc.layer
+        ranges["rho"], ranges["mu"] = (r_lo, r_hi), (1.0 / r_hi, 1.0 / r_lo)
+    if "dist" in extra:
+        ranges["dist"] = (sc.robot_radius, sc.robot_radius + sc.layer)
+    if "vox" in extra:
+        ranges["vox"] = (-sc.obstacle_speed, sc.obstacle_speed)
+    for wv in wvars.values():
+        ranges[wv.get_name()] = (-W, W)
+    for dv in dvars.values():
+        ranges[dv.get_name()] = (-sc.d_hat_bound, sc.d_hat_bound)
     h_frac = polys.fraction(h_r)  # positive denominator: the numerator has the sign of h
     region_ineq += [h_frac.num, const_poly(sc.layer) * h_frac.den - h_frac.num]
     psi_frac = polys.fraction(psi_r)
@@ -443,11 +537,20 @@ def _reduce(sc: CbfScenario) -> _Reduced:
         for dv in dvars.values():
             ball = ball - var_poly(dv) * var_poly(dv)
         region_ineq.append(ball)
-    if sc.geometry == "moving_circle":
-        vo2 = var_poly(extra["vox"]) * var_poly(extra["vox"])
-        if not sc.radial_motion:
-            vo2 = vo2 + var_poly(extra["voy"]) * var_poly(extra["voy"])
-        region_ineq.append(const_poly(sc.obstacle_speed**2) - vo2)
+    if sc.geometry == "moving_circle" and sc.radial_motion:
+        region_ineq.append(const_poly(sc.obstacle_speed**2) - var_poly(extra["vox"]) * var_poly(extra["vox"]))
+    if wvars:
+        # the components of w that reach the condition (a wall's tangential one does not: the
+        # ball's projection on the others is the same ball, so dropping it is exact)
+        used = set()
+        for e in (h_r, psi_r, c_r, q_r, qd_r, *a_r):
+            used |= {var.get_name() for var in as_expr(e).GetVariables()}
+        wvars = {i: wv for i, wv in wvars.items() if wv.get_name() in used}
+        if wvars:
+            ball_w = const_poly(W**2)
+            for wv in wvars.values():
+                ball_w = ball_w - var_poly(wv) * var_poly(wv)
+            region_ineq.append(ball_w)
     if "rho" in extra:
         region_ineq.append(var_poly(extra["rho"]) - const_poly(sc.clearance))
 
@@ -476,13 +579,38 @@ def _reduce(sc: CbfScenario) -> _Reduced:
             r = sc.d_hat_bound * rng.uniform(0, 1, M) ** (1.0 / len(names_d))
             for k, nm in enumerate(names_d):
                 vals[nm] = u[:, k] * r
+
+        def disc(radius: float) -> tuple[np.ndarray, np.ndarray]:
+            # uniform in the disc, a quarter on its rim (the worst cases are there)
+            r = radius * np.sqrt(rng.uniform(0, 1, M))
+            r[rng.uniform(size=M) < 0.25] = radius
+            b = rng.uniform(-np.pi, np.pi, M)
+            return r * np.cos(b), r * np.sin(b)
+
+        vals["vox"], vals["voy"] = np.zeros(M), np.zeros(M)
         if spec_kind == "moving_circle":
             if sc.radial_motion:
-                vals["vox"], vals["voy"] = rng.uniform(-sc.obstacle_speed, sc.obstacle_speed, M), np.zeros(M)
+                vals["vox"] = rng.uniform(-sc.obstacle_speed, sc.obstacle_speed, M)
             else:
-                r = sc.obstacle_speed * np.sqrt(rng.uniform(0, 1, M))
-                b = rng.uniform(-np.pi, np.pi, M)
-                vals["vox"], vals["voy"] = r * np.cos(b), r * np.sin(b)
+                vals["vox"], vals["voy"] = disc(sc.obstacle_speed)
+        vals["dpx"], vals["dpy"] = disc(sc.d_hat_position_bound) if sc.d_hat_position_bound > 0 else (0 * ang, 0 * ang)
+        if W > 0:
+            # a tenth at R's corner: h = 0, v = v_lo, d̂_p and −v_O aligned on their rims (‖w‖ = θ̂_p + V)
+            corner = rng.uniform(size=M) < 0.1
+            b = rng.uniform(-np.pi, np.pi, M)[corner]
+            vals[key][corner], vals["v"][corner] = sc.clearance, lo
+            on_axis = corner & (rng.uniform(size=M) < 0.5)  # and half of those along/across the boundary
+            vals["c"][on_axis], vals["s"][on_axis] = np.cos(ang_axis[on_axis]), np.sin(ang_axis[on_axis])
+            vals["dpx"][corner] = sc.d_hat_position_bound * np.cos(b)
+            vals["dpy"][corner] = sc.d_hat_position_bound * np.sin(b)
+            if spec_kind == "moving_circle":
+                vals["vox"][corner] = -sc.obstacle_speed * np.cos(b)
+                vals["voy"][corner] = -sc.obstacle_speed * np.sin(b)
+        # the reduced coordinates of the program: w = d̂_p − v_O in the symmetry frame, μ = 1/ρ
+        vals["wx"], vals["wy"] = vals["dpx"] - vals["vox"], vals["dpy"] - vals["voy"]
+        if key == "rho":
+            vals["mu"] = 1.0 / vals["rho"]
+        vals["ell"] = vals["v"] * vals["s"]
         # a random rigid motion of the world, to exercise the symmetry assumption
         vals["_rot"] = rng.uniform(-np.pi, np.pi, M)
         vals["_tx"] = rng.uniform(-2.0, 2.0, M)
@@ -501,6 +629,8 @@ def _reduce(sc: CbfScenario) -> _Reduced:
         d = np.zeros(n)
         for i, nm in zip(kept, names_d):
             d[i] = vals[nm][k]
+        if sc.d_hat_position_bound > 0:
+            d[0:2] = np.array([vals["dpx"][k], vals["dpy"][k]])
         d[0:2] = R @ d[0:2]  # position rows rotate with the world; heading/speed rows do not
         spec: Any
         if spec_kind == "wall":
@@ -601,7 +731,10 @@ def _reduce(sc: CbfScenario) -> _Reduced:
         assumptions.append(f"‖(∂ψ₁/∂x)_rows‖ bounded the same way, κ_d = {kd:.4g}")
     fr_a = [polys.fraction(aj) for aj in a_r]
     fr_b = polys.fraction(c_r - margin)
-    nums, _den = common_denominator([*fr_a, fr_b])
+    nums, den = common_denominator([*fr_a, fr_b])
+    if inverses:
+        # N/ρᵏ = N·μᵏ with ρμ = 1: a Laurent polynomial in ρ, of lower degree than N
+        nums = [_times_inverse_power(p, den, inverses) for p in nums]
     conditions = [(nums[:-1], nums[-1])]
     if sc.gamma > 0:
         assumptions.append(f"margin bound ‖∂ψ₁/∂x‖ ≤ (‖·‖² + κ²)/(2κ), κ = {kappa:.4g} (sound; tight at κ)")
@@ -609,6 +742,24 @@ def _reduce(sc: CbfScenario) -> _Reduced:
     seen: set[str] = set()
     region_ineq = [p for p in region_ineq if not (str(p) in seen or seen.add(str(p)))]  # type: ignore[func-returns-value]
     region_eq = list(polys.equalities)
+    if lift:
+        ell = sym.Variable("ell")
+        lifted = [_lift(p, v, s, ell) for p in region_ineq]
+        conditions = [([_lift(p, v, s, ell) for p in a_nums], _lift(b_num, v, s, ell)) for a_nums, b_num in conditions]
+        nums = [*conditions[0][0], conditions[0][1]]
+        if any(ell.get_name() in {x.get_name() for x in p.indeterminates()} for p in [*lifted, *nums]):
+            region_ineq = lifted
+            region_eq.append(var_poly(ell) - var_poly(v) * var_poly(s))
+            v_max = max(abs(lo), abs(hi))  # |ℓ| = |v·s| ≤ max |v|
+            ranges["ell"] = (-v_max, v_max)
+            region_ineq.append(const_poly(v_max * v_max) - var_poly(ell) * var_poly(ell))
+            assumptions.append("ℓ = v·s as an indeterminate (ℓ − v·s = 0; |ℓ| ≤ max |v|)")
+    for rid, mu_v in inverses.items():
+        rho_v = next(var for var in extra.values() if var.get_id() == rid)
+        (m_lo, m_hi) = ranges[mu_v.get_name()]
+        region_eq.append(var_poly(rho_v) * var_poly(mu_v) - const_poly(1.0))
+        region_ineq += [var_poly(mu_v) - const_poly(m_lo), const_poly(m_hi) - var_poly(mu_v)]
+        assumptions.append(f"μ = 1/{rho_v.get_name()} as an indeterminate ({rho_v.get_name()}·μ = 1)")
     zs: dict[str, Any] = {}
     for p in [*region_ineq, *region_eq, *nums]:
         for var in p.indeterminates():
@@ -618,7 +769,83 @@ def _reduce(sc: CbfScenario) -> _Reduced:
     if any(var.get_name() in state_names for var in z):
         raise InvalidInputError(f"{sc.name}: unreduced state variables remain in the constraint")
     assumptions.extend(f"aux: {note}" for note in polys.notes)
-    return _Reduced(polys, z, region_ineq, region_eq, conditions, sample, float_check, pointwise, assumptions)
+    return _Reduced(polys, z, region_ineq, region_eq, conditions, sample, float_check, pointwise, assumptions, ranges)
+
+
+def _sign_part(p: Any, positive_ids: set[int]) -> Any:
+    """``p`` divided by the largest monomial of positive variables dividing every term (same sign on R)."""
+    import pydrake.symbolic as sym
+
+    terms = p.monomial_to_coefficient_map()
+    if not terms:
+        return p
+    common: dict[int, int] | None = None
+    for mono in terms:
+        pw = {v.get_id(): int(k) for v, k in mono.get_powers().items() if v.get_id() in positive_ids}
+        common = pw if common is None else {vid: min(k, pw.get(vid, 0)) for vid, k in common.items()}
+    common = {vid: k for vid, k in (common or {}).items() if k > 0}
+    if not common:
+        return p
+    out = const_poly(0.0)
+    for mono, coef in terms.items():
+        m = sym.Monomial()
+        for var, k in mono.get_powers().items():
+            e = int(k) - common.get(var.get_id(), 0)
+            if e:
+                m = m * sym.Monomial(var, e)
+        out = out + sym.Polynomial({m: coef})
+    return out
+
+
+def _lift(p: Any, a: Any, b: Any, ab: Any) -> Any:
+    """``p`` with each ``aⁱbʲ`` written ``ab^min(i,j)·a^(i−k)·b^(j−k)``: exact where ``ab = a·b``."""
+    import pydrake.symbolic as sym
+
+    out = const_poly(0.0)
+    for mono, coef in p.monomial_to_coefficient_map().items():
+        pw = {v.get_id(): (v, int(k)) for v, k in mono.get_powers().items()}
+        i = pw.get(a.get_id(), (a, 0))[1]
+        j = pw.get(b.get_id(), (b, 0))[1]
+        k = min(i, j)
+        m = sym.Monomial()
+        for vid, (var, e) in pw.items():
+            if vid in (a.get_id(), b.get_id()):
+                e -= k
+            if e:
+                m = m * sym.Monomial(var, e)
+        if k:
+            m = m * sym.Monomial(ab, k)
+        out = out + sym.Polynomial({m: coef})
+    return out
+
+
+def _times_inverse_power(p: Any, den: Any, inverses: dict[int, Any]) -> Any:
+    """``p / den`` for a monomial ``den`` of variables with inverses ``μ = 1/ρ``, as a polynomial.
+
+    Each ``ρⁱ / ρᵏ`` becomes ``ρ^(i−k)`` or ``μ^(k−i)``: exact on the region, where ``ρμ = 1``.
+    """
+    import pydrake.symbolic as sym
+
+    ((dmono, dcoef),) = den.monomial_to_coefficient_map().items()
+    scale = 1.0 / float(dcoef.Evaluate())
+    dpow = {v.get_id(): (v, int(k)) for v, k in dmono.get_powers().items()}
+    if any(vid not in inverses for vid in dpow):
+        raise InvalidInputError(f"denominator {den} has a variable without an inverse")
+    out = const_poly(0.0)
+    for mono, coef in p.monomial_to_coefficient_map().items():
+        pw = {v.get_id(): (v, int(k)) for v, k in mono.get_powers().items()}
+        m = sym.Monomial()
+        for vid, (v, k) in pw.items():
+            if vid not in dpow:
+                m = m * sym.Monomial(v, k)
+        for vid, (v, kd) in dpow.items():
+            i = pw[vid][1] if vid in pw else 0
+            if i > kd:
+                m = m * sym.Monomial(v, i - kd)
+            elif kd > i:
+                m = m * sym.Monomial(inverses[vid], kd - i)
+        out = out + sym.Polynomial({m: coef * scale})
+    return out
 
 
 _NUMPY_NS = {"pow": np.power, "sqrt": np.sqrt, "cos": np.cos, "sin": np.sin, "abs": np.abs, "exp": np.exp}
@@ -666,7 +893,7 @@ def certify(sc: CbfScenario, cfg: SosConfig | None = None) -> SosResult:
 
     cfg = cfg or SosConfig()
     t0 = time.perf_counter()
-    red = _reduce(sc)
+    red = _reduce(sc, inverse=cfg.inverse_radius, lift=cfg.lift)
     pre = red.sample(np.random.default_rng(cfg.seed + 1), cfg.samples)
     names = tuple(v.get_name() for v in red.z)
     if len(pre["v"]):
@@ -689,13 +916,44 @@ def certify(sc: CbfScenario, cfg: SosConfig | None = None) -> SosResult:
                 int(np.sum(slack < 0)),
                 float(slack[k]),
             )
+    # scale every indeterminate with a known range to [−1, 1] (z = mid + half·ẑ): an exact
+    # change of variables that keeps the SDP's coefficients O(1)
+    z_hat, fwd, back = [], {}, {}
+    for v in red.z:
+        lo_z, hi_z = red.ranges.get(v.get_name(), (0.0, 0.0))
+        if cfg.scale and hi_z > lo_z:
+            mid, half = 0.5 * (lo_z + hi_z), 0.5 * (hi_z - lo_z)
+            vh = sym.Variable(v.get_name() + "_n")
+            fwd[v] = mid + half * sym.Expression(vh)
+            back[vh] = (sym.Expression(v) - mid) / half
+            z_hat.append(vh)
+        else:
+            z_hat.append(v)
+    zvars = sym.Variables(np.array(z_hat, dtype=object))
+
+    def scaled(p: Any) -> Any:
+        return sym.Polynomial(p.ToExpression().Substitute(fwd), zvars) if fwd else p
+
+    # the indeterminates' ranges as (redundant) linear inequalities: implied by R, but they give
+    # the low-degree multipliers more to work with
+    box_sides = []
+    for v in red.z:
+        lo_z, hi_z = red.ranges.get(v.get_name(), (0.0, 0.0))
+        if cfg.range_constraints and hi_z > lo_z:
+            box_sides += [var_poly(v) - const_poly(lo_z), const_poly(hi_z) - var_poly(v)]
+    seen_g = {str(gi) for gi in red.region_ineq}
+    region_ineq = [scaled(gi) for gi in [*red.region_ineq, *(b for b in box_sides if str(b) not in seen_g)]]
+    region_eq = [scaled(ej) for ej in red.region_eq]
+    conditions = [([scaled(aj) for aj in a_nums], scaled(b_num)) for a_nums, b_num in red.conditions]
+    # the sign of each a_j on R, with positive monomial factors (ρᵏ) divided out: lower degree
+    positive_ids = {v.get_id() for v in red.polys.positive}
+    a_signs = [[scaled(_sign_part(aj, positive_ids)) for aj in a_nums] for a_nums, _ in red.conditions]
     prog = MathematicalProgram()
-    prog.AddIndeterminates(np.array(red.z, dtype=object))
-    zvars = sym.Variables(np.array(red.z, dtype=object))
+    prog.AddIndeterminates(np.array(z_hat, dtype=object))
     m = sc.model.control_dim
     lo, hi = sc.model.control_bounds.lower_array, sc.model.control_bounds.upper_array
     aux = {v.get_id() for v in red.polys.new_vars}
-    uvars = sym.Variables(np.array([v for v in red.z if v.get_id() not in aux], dtype=object))
+    uvars = sym.Variables(np.array([v for v in z_hat if v.get_id() not in aux], dtype=object))
     eps = const_poly(cfg.strict_margin)
     NP = MathematicalProgram.NonnegativePolynomial
     kind = {"sos": NP.kSos, "sdsos": NP.kSdsos, "dsos": NP.kDsos}[cfg.cone]
@@ -703,8 +961,8 @@ def certify(sc: CbfScenario, cfg: SosConfig | None = None) -> SosResult:
     degrees = [0]
 
     def psatz(p: Any, margin: Any, extra: tuple[Any, ...] = ()) -> None:
-        ineqs = [_normalised(gi) for gi in [*red.region_ineq, *extra]]
-        deg = _even_up(max(p.TotalDegree(), *(gi.TotalDegree() for gi in [*ineqs, *red.region_eq]))) + cfg.extra_degree
+        ineqs = [_normalised(gi) for gi in [*region_ineq, *extra]]
+        deg = _even_up(max(p.TotalDegree(), *(gi.TotalDegree() for gi in [*ineqs, *region_eq]))) + cfg.extra_degree
         degrees.append(deg)
         rhs = p - margin
         for gi in ineqs:
@@ -719,7 +977,7 @@ def certify(sc: CbfScenario, cfg: SosConfig | None = None) -> SosResult:
                 continue
             sigma, _ = prog.NewSosPolynomial(zvars, dm, kind)
             rhs = rhs - sigma * gi
-        for ej in map(_normalised, red.region_eq):
+        for ej in map(_normalised, region_eq):
             dm = max(deg - ej.TotalDegree(), 0)
             lam = prog.NewFreePolynomial(zvars, dm)
             rhs = rhs - lam * ej
@@ -731,7 +989,7 @@ def certify(sc: CbfScenario, cfg: SosConfig | None = None) -> SosResult:
         for j in range(m):
             psatz(const_poly(hi[j]) - U[j], const_poly(0.0))
             psatz(U[j] - const_poly(lo[j]), const_poly(0.0))
-        for a_nums, b_num in red.conditions:
+        for a_nums, b_num in conditions:
             p = b_num
             for j in range(m):
                 p = p + a_nums[j] * U[j]
@@ -739,14 +997,14 @@ def certify(sc: CbfScenario, cfg: SosConfig | None = None) -> SosResult:
     else:
         # max over the box of a·u is attained at a vertex chosen by the signs of a:
         # one certificate per sign pattern, on the part of R where a has those signs.
-        for a_nums, b_num in red.conditions:
+        for (a_nums, b_num), a_sg in zip(conditions, a_signs):
             for signs in itertools.product((1, -1), repeat=m):
                 p = b_num
                 extra = []
                 for j, sg in enumerate(signs):
                     if a_nums[j].monomial_to_coefficient_map():
                         p = p + a_nums[j] * const_poly(hi[j] if sg > 0 else lo[j])
-                        extra.append(a_nums[j] * const_poly(float(sg)))
+                        extra.append(a_sg[j] * const_poly(float(sg)))
                     elif sg < 0:
                         break  # a_j ≡ 0: one pattern suffices
                 else:
@@ -777,7 +1035,8 @@ def certify(sc: CbfScenario, cfg: SosConfig | None = None) -> SosResult:
     # float re-check on sampled states of R, with the project's filter rows
     vals = red.sample(np.random.default_rng(cfg.seed), cfg.samples)
     N = len(vals["v"])
-    u_sol = [sym.Polynomial(res.GetSolution(Uj.ToExpression()), uvars) for Uj in U]
+    z_vars = sym.Variables(np.array(red.z, dtype=object))
+    u_sol = [sym.Polynomial(res.GetSolution(Uj.ToExpression()).Substitute(back), z_vars) for Uj in U]
     if cfg.method == "controller":
         Us = np.stack([_eval_reduced(p.ToExpression(), vals) for p in u_sol], axis=1) if N else np.zeros((0, m))
         margin = red.float_check(vals, Us) if N else np.zeros(0)

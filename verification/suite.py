@@ -288,11 +288,13 @@ def plant_disturbance_audit(robot: str, s: VerifySettings, *, seconds: float = 4
         seg = max(1, round(0.2 / dt))
         u = rng.uniform(lo, hi)
         d_prev = None
-        d_norm, d_rate, err = [], [], []
+        d_norm, d_rate, err, d_pos = [], [], [], []
         for k in range(steps):
             if k % seg == 0:
                 u = rng.uniform(lo, hi)
-            d = np.asarray(lumped_disturbance(model, plant, u))[rows_idx]
+            d_full = np.asarray(lumped_disturbance(model, plant, u))
+            d_pos.append(float(np.linalg.norm(d_full[0:2])))  # the position rows (θ̂_p of the SOS claims)
+            d = d_full[rows_idx]
             est = obs.estimate
             if k * dt >= T and est.fault is None:
                 err.append(float(np.linalg.norm(np.asarray(est.d_hat)[rows_idx] - d)))
@@ -306,6 +308,7 @@ def plant_disturbance_audit(robot: str, s: VerifySettings, *, seconds: float = 4
             {
                 "wind": f"{label}: {mag} m/s², {rate:.3g} rad/s",
                 "max ‖d‖": max(d_norm),
+                "max ‖d_xy‖": max(d_pos),
                 "θ": s.dob_theta,
                 "p95 ‖Δd‖/Δt": float(np.percentile(d_rate, 95)),
                 "max ‖Δd‖/Δt": max(d_rate),
@@ -409,148 +412,127 @@ def cbf_scenarios(robots: tuple[str, ...], s: VerifySettings) -> list[tuple[CbfS
         T = s.dob_period_steps * control_period_s(robot)
         gamma = _gamma(s.dob_theta, s.dob_l_t, s.dob_a, T, len(s.dob_channels))
         rr = robot_radius(robot)
+
+        # θ̂_p: the position rows' estimate (lateral slip and wind drift the kinematic rows do not
+        # model); measured max ‖(d_x, d_y)‖ on the plants under the paper's wind: Point 0.031,
+        # Car 0.164, F1/10 0.255 m/s (plant_disturbance_audit reports it)
+        def sc_(
+            name: str,
+            geometry: Any,
+            robot: str = robot,
+            model: Any = model,
+            rr: float = rr,
+            gamma: float = gamma,
+            **kw: Any,
+        ) -> CbfScenario:
+            return CbfScenario(f"{robot} / {name}", model, geometry, rr, 0.2, alphas=al, gamma=gamma, **kw)
+
         if robot == "point":
-            common = {"speed_range": (0.5, 0.9), "d_hat_bound": 0.3}
-            out.append(
+            common: dict[str, Any] = {"speed_range": (0.5, 0.9), "d_hat_bound": 0.3, "obstacle_radius": 0.2}
+            out += [
+                (sc_("static circle, θ̂_p = 0.035", "circle", d_hat_position_bound=0.035, **common), True),
                 (
-                    CbfScenario(
-                        f"{robot} / static circle",
-                        model,
-                        "circle",
-                        rr,
-                        0.2,
-                        alphas=al,
-                        gamma=gamma,
-                        obstacle_radius=0.2,
-                        **common,
-                    ),
-                    True,
-                )
-            )
-            out.append(
-                (
-                    CbfScenario(
-                        f"{robot} / moving circle, radial ‖v_O‖ ≤ 0.1",
-                        model,
+                    sc_(
+                        "moving circle, ‖v_O‖ ≤ 0.1 any direction, θ̂_p = 0.035",
                         "moving_circle",
-                        rr,
-                        0.2,
-                        alphas=al,
-                        gamma=gamma,
-                        obstacle_radius=0.2,
                         obstacle_speed=0.1,
-                        radial_motion=True,
+                        d_hat_position_bound=0.035,
                         **common,
                     ),
                     True,
-                )
-            )
-            # known invalid: an estimate of 10 (rad/s, m/s²) beats the control authority
-            out.append(
+                ),
+                # known invalid: an estimate of 10 (rad/s, m/s²) beats the control authority
                 (
-                    CbfScenario(
-                        f"{robot} / static circle, ‖d̂‖ ≤ 10 (invalid)",
-                        model,
+                    sc_(
+                        "static circle, ‖d̂‖ ≤ 10 (invalid)",
                         "circle",
-                        rr,
-                        0.2,
                         speed_range=(0.5, 0.9),
-                        alphas=al,
-                        gamma=gamma,
                         d_hat_bound=10.0,
                         obstacle_radius=0.2,
                     ),
                     False,
-                )
-            )
+                ),
+            ]
         elif robot == "car":
-            common = {"speed_range": (0.3, 1.0), "d_hat_bound": 2.5}
-            out.append(
+            common = {"speed_range": (0.5, 1.0), "d_hat_bound": 2.5, "obstacle_radius": 0.2}
+            out += [
+                (sc_("static circle, θ̂_p = 0.035", "circle", d_hat_position_bound=0.035, **common), True),
                 (
-                    CbfScenario(
-                        f"{robot} / static circle",
-                        model,
+                    sc_(
+                        "static circle, θ̂_p = 0.16 (measured slip), v ≥ 0.6",
                         "circle",
-                        rr,
-                        0.2,
-                        alphas=al,
-                        gamma=gamma,
-                        obstacle_radius=0.2,
+                        d_hat_position_bound=0.16,
+                        **{**common, "speed_range": (0.6, 1.0)},
+                    ),
+                    True,
+                ),
+                (
+                    sc_(
+                        "moving circle, ‖v_O‖ ≤ 0.1 any direction, θ̂_p = 0.035",
+                        "moving_circle",
+                        obstacle_speed=0.1,
+                        d_hat_position_bound=0.035,
                         **common,
                     ),
                     True,
-                )
-            )
-            out.append(
+                ),
+                # the Car's measured slip (0.16 m/s) plus a 0.1 m/s obstacle beats its authority at 0.5 m/s
                 (
-                    CbfScenario(
-                        f"{robot} / moving circle, radial ‖v_O‖ ≤ 0.1",
-                        model,
+                    sc_(
+                        "moving circle, ‖v_O‖ ≤ 0.1, θ̂_p = 0.16 (measured slip; invalid)",
                         "moving_circle",
-                        rr,
-                        0.2,
-                        speed_range=(0.5, 1.0),
-                        alphas=al,
-                        gamma=gamma,
-                        d_hat_bound=2.5,
-                        obstacle_radius=0.2,
                         obstacle_speed=0.1,
-                        radial_motion=True,
+                        d_hat_position_bound=0.16,
+                        **common,
                     ),
-                    True,
-                )
-            )
-            out.append(
+                    False,
+                ),
                 (
-                    CbfScenario(
-                        f"{robot} / static circle, ‖d̂‖ ≤ 10 (invalid)",
-                        model,
+                    sc_(
+                        "static circle, ‖d̂‖ ≤ 10 (invalid)",
                         "circle",
-                        rr,
-                        0.2,
                         speed_range=(0.3, 1.0),
-                        alphas=al,
-                        gamma=gamma,
                         d_hat_bound=10.0,
                         obstacle_radius=0.2,
                     ),
                     False,
-                )
-            )
+                ),
+            ]
         else:
-            common = {"speed_range": (1.2, 2.0), "d_hat_bound": 0.3}
-            out.append(
+            out += [
                 (
-                    CbfScenario(
-                        f"{robot} / centre hazard r = 0.8",
-                        model,
+                    sc_(
+                        "centre hazard r = 0.8, θ̂_p = 0.25",
                         "circle",
-                        rr,
-                        0.2,
-                        alphas=al,
-                        gamma=gamma,
+                        speed_range=(1.2, 2.0),
+                        d_hat_bound=0.3,
                         obstacle_radius=0.8,
-                        **common,
+                        d_hat_position_bound=0.25,
                     ),
                     True,
-                )
-            )
-            out.append(
+                ),
                 (
-                    CbfScenario(
-                        f"{robot} / arena wall",
-                        model,
+                    sc_(
+                        "arena wall, θ̂_p = 0.1",
                         "wall",
-                        rr,
-                        0.2,
-                        alphas=al,
-                        gamma=gamma,
                         speed_range=(1.2, 2.0),
                         d_hat_bound=0.1,
+                        d_hat_position_bound=0.1,
                     ),
                     True,
-                )
-            )
+                ),
+                # with the measured slip on the wall's normal row the claim is false (h = 0, θ = π)
+                (
+                    sc_(
+                        "arena wall, θ̂_p = 0.25 (measured slip; invalid)",
+                        "wall",
+                        speed_range=(1.2, 2.0),
+                        d_hat_bound=0.1,
+                        d_hat_position_bound=0.25,
+                    ),
+                    False,
+                ),
+            ]
     return out
 
 
