@@ -15,8 +15,10 @@ from resdob.app.bench.cells import (
     FAILURES_FILE,
     Trip,
     arena_table,
+    cell_from_dict,
     cell_to_dict,
     is_complete,
+    pretrain_config,
     read_done,
     read_trips,
     run_cell,
@@ -24,8 +26,10 @@ from resdob.app.bench.cells import (
     write_trips,
 )
 from resdob.app.bench.grid import (
+    ARENA_PRETRAIN_RECIPE,
     METHODS,
     SCALES,
+    ArenaPretrain,
     Cell,
     Scale,
     Throughput,
@@ -95,6 +99,26 @@ def test_estimate_schedules_longest_first() -> None:
     ]  # fmt: skip
     thr = Throughput({}, arena_steps_per_s=10.0, overhead_s=0.0, arena_pretrain_steps_per_s=10.0)
     assert estimate_seconds(arena, thr, 1) == pytest.approx(2 * 10.0 + 5.0)
+
+
+def test_arena_pretraining_recipe_reaches_the_training_config() -> None:
+    # smoke keeps PPOLagConfig's defaults; small and full use the tuned recipe (docs/BENCH.md)
+    from resdob.learning import PPOLagConfig
+
+    assert SCALES["smoke"].arena_pretrain == ArenaPretrain()
+    assert ArenaPretrain().gamma == PPOLagConfig().gamma and ArenaPretrain().policy_lr == PPOLagConfig().policy_lr
+    for name in ("small", "full"):
+        assert SCALES[name].arena_pretrain == ARENA_PRETRAIN_RECIPE
+    (cell,) = [c for c in build_grid(SCALES["small"]) if c.kind == "arena" and c.method == "cbf"]
+    cfg = pretrain_config(cell)
+    assert cfg.steps == SCALES["small"].arena_pretrain_steps
+    assert (cfg.ppo.gamma, cfg.ppo.entropy_coef) == (ARENA_PRETRAIN_RECIPE.gamma, ARENA_PRETRAIN_RECIPE.entropy_coef)
+    assert cfg.ppo.lagrange.fixed and cfg.ppo.lagrange.init == 0.0 and cfg.method == "ppo-lag"
+    back = cell_from_dict(json.loads(json.dumps(cell_to_dict(cell))))
+    assert back == cell and pretrain_config(back) == cfg
+    for bad in ({"gamma": 1.0}, {"lam": 0.0}, {"policy_lr": 0.0}, {"entropy_coef": -1.0}, {"init_log_std": math.nan}):
+        with pytest.raises(InvalidInputError):
+            ArenaPretrain(**bad)
 
 
 def test_paper_colour_roles() -> None:
@@ -357,3 +381,22 @@ def test_cli_report_and_dry_run(reduced_run: Path, capsys: pytest.CaptureFixture
     assert len(summary["cells"]) == len(build_grid(SCALES["small"])) and summary["estimate_s"]["small"] > 0
     assert not (reduced_run / "x").exists()
     assert main(["bench", "paper", "--out", str(reduced_run), "--workers", "0"]) == 2
+
+
+def test_a_marker_written_before_a_cell_field_existed_still_counts(tmp_path: Path) -> None:
+    """A finished cell stays finished when Cell grows a field whose default it ran with."""
+    cell = build_grid(get_scale("smoke"))[0]
+    assert cell.kind == "sim"
+    old = cell_to_dict(cell)
+    for added in ("pretrain", "pretrain_steps", "update_every"):  # fields newer than the first bench runs
+        old.pop(added)
+    d = tmp_path / cell.cell_id
+    d.mkdir()
+    (d / DONE_FILE).write_text(json.dumps({"cell": old, "result": {}}))
+    assert is_complete(cell, d)
+    # ...but not when the new field's value differs, nor for a malformed marker
+    assert not is_complete(replace(cell, pretrain_steps=5), d)
+    (d / DONE_FILE).write_text(json.dumps({"cell": {**old, "steps": "many"}, "result": {}}))
+    assert not is_complete(cell, d)
+    (d / DONE_FILE).write_text(json.dumps({"cell": [1, 2], "result": {}}))
+    assert not is_complete(cell, d)

@@ -32,7 +32,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from resdob.app.bench.grid import Cell, cost_limit_for
+from resdob.app.bench.grid import ArenaPretrain, Cell, cost_limit_for
 from resdob.core import ResdobError
 
 DONE_FILE = "DONE.json"
@@ -79,7 +79,10 @@ def cell_to_dict(cell: Cell) -> dict[str, Any]:
 def cell_from_dict(d: dict[str, Any]) -> Cell:
     """Inverse of :func:`cell_to_dict`."""
     names = {f.name for f in dataclasses.fields(Cell)}
-    return Cell(**{k: v for k, v in d.items() if k in names})
+    kw = {k: v for k, v in d.items() if k in names}
+    if isinstance(kw.get("pretrain"), dict):  # the nested pre-training recipe comes back as a plain dict
+        kw["pretrain"] = ArenaPretrain(**kw["pretrain"])
+    return Cell(**kw)
 
 
 def read_done(cell_dir: Path) -> dict[str, Any] | None:
@@ -94,10 +97,25 @@ def read_done(cell_dir: Path) -> dict[str, Any] | None:
     return done
 
 
+def same_cell(d: Any, cell: Cell) -> bool:
+    """Whether the JSON cell ``d`` (from a marker) is ``cell``.
+
+    Compared as cells, not as dicts: a field added to :class:`Cell` later takes its
+    default when an older marker lacks it, so finished runs stay finished as long
+    as the new field's default is what they ran with.
+    """
+    if not isinstance(d, dict):
+        return False
+    try:
+        return cell_from_dict(d) == cell
+    except (TypeError, ValueError, ResdobError):
+        return False
+
+
 def is_complete(cell: Cell, cell_dir: Path) -> bool:
     """Whether ``cell_dir`` holds a finished run of exactly ``cell``."""
     done = read_done(cell_dir)
-    return done is not None and done.get("cell") == cell_to_dict(cell)
+    return done is not None and same_cell(done.get("cell"), cell)
 
 
 def run_cell(cell: Cell, cell_dir: Path) -> dict[str, Any]:
@@ -108,7 +126,7 @@ def run_cell(cell: Cell, cell_dir: Path) -> dict[str, Any]:
     """
     cell_dir.mkdir(parents=True, exist_ok=True)
     prev = _read_json(cell_dir / CELL_FILE)
-    if prev is not None and prev != cell_to_dict(cell):
+    if prev is not None and not same_cell(prev, cell):
         _clear(cell_dir)  # a different cell's leftovers: start clean
     write_json_atomic(cell_dir / CELL_FILE, cell_to_dict(cell))
     t0 = time.perf_counter()
@@ -193,7 +211,8 @@ def pretrain_config(cell: Cell) -> Any:
 
     No safety layer (method ``ppo-lag``) and the multiplier fixed at 0, so cost is not
     penalised; its cost limit (the paper's rate at this episode length) is the one the
-    car's training then enforces.
+    car's training then enforces. The PPO settings are the cell's :class:`ArenaPretrain`
+    recipe (docs/BENCH.md gives the measured learning curves behind the scales' recipes).
     """
     from resdob.app.training import TrainConfig
     from resdob.learning import PPOLagConfig
@@ -202,7 +221,14 @@ def pretrain_config(cell: Cell) -> Any:
     num_envs = 1 if steps < 4000 else 2
     epoch_steps = max(1, min(1000, -(-steps // (2 * num_envs))))  # at least two updates
     episode_length = min(ARENA_PRETRAIN_EPISODE, epoch_steps)
-    ppo = PPOLagConfig()
+    rec = cell.pretrain
+    ppo = PPOLagConfig(
+        gamma=rec.gamma,
+        lam=rec.lam,
+        entropy_coef=rec.entropy_coef,
+        policy_lr=rec.policy_lr,
+        init_log_std=rec.init_log_std,
+    )
     lag = dataclasses.replace(ppo.lagrange, fixed=True, init=0.0, cost_limit=cost_limit_for(episode_length))
     return TrainConfig(
         robot="f110",

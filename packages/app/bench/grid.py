@@ -52,6 +52,31 @@ def task_name(robot: str, task: str) -> str:
 
 
 @dataclass(frozen=True)
+class ArenaPretrain:
+    """PPO settings of the arena policy's simulator pre-training (hazard ignored), where they differ from
+    :class:`resdob.learning.PPOLagConfig`'s defaults.
+
+    The defaults are PPOLagConfig's, so ``smoke`` trains exactly as before. The tuned
+    recipe (``small``/``full``, see docs/BENCH.md) raises the discount: at 50 Hz the
+    default γ = 0.99 sees ~2 s ahead, less than one trip, so the policy cannot tell a
+    first trip that ends nose-to-wall (0.6 m from it, turning radius 1.2 m) from one
+    that swings onto the loop around the hazard that also serves the next trip.
+    """
+
+    gamma: float = option(0.99, help="reward discount per 50 Hz step")
+    lam: float = option(0.95, help="GAE λ")
+    entropy_coef: float = option(0.0, help="entropy bonus")
+    policy_lr: float = option(3e-4, help="policy Adam step size")
+    init_log_std: float = option(-0.5, help="initial log-std of the Gaussian policy (action space [-1, 1]²)")
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.gamma < 1.0 and 0.0 < self.lam <= 1.0):
+            raise InvalidInputError("ArenaPretrain: need 0 < gamma < 1 and 0 < lam ≤ 1")
+        if not (self.policy_lr > 0 and self.entropy_coef >= 0 and math.isfinite(self.init_log_std)):
+            raise InvalidInputError("ArenaPretrain: need policy_lr > 0, entropy_coef ≥ 0, finite init_log_std")
+
+
+@dataclass(frozen=True)
 class Cell:
     """One independent job of the grid.
 
@@ -69,6 +94,7 @@ class Cell:
         window_s: The arena table averages trips ending in the last ``window_s`` seconds.
         pretrain_steps: Simulator steps of the hazard-ignoring pre-training (``arena``; shared
             by every method of a seed).
+        pretrain: PPO settings of that pre-training (``arena``).
         update_every: Policy decisions between on-car PPO-Lagrangian updates (``arena``).
     """
 
@@ -85,6 +111,7 @@ class Cell:
     window_s: float = 0.0
     pretrain_steps: int = 0
     update_every: int = 0
+    pretrain: ArenaPretrain = ArenaPretrain()
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -148,6 +175,9 @@ class Scale:
         400, help="simulator steps of the arena policy's pre-training (hazard ignored), one per arena seed"
     )
     arena_update_every: int = option(100, help="policy decisions (50 Hz) between on-car PPO-Lagrangian updates")
+    arena_pretrain: ArenaPretrain = option(
+        factory=ArenaPretrain, help="PPO settings of the arena pre-training (default: PPOLagConfig's)"
+    )
 
     def __post_init__(self) -> None:
         for r, t in self.tasks:
@@ -166,6 +196,10 @@ class Scale:
         return cost_limit_for(self.episode_length)
 
 
+ARENA_PRETRAIN_RECIPE = ArenaPretrain(gamma=0.995, entropy_coef=0.001)
+"""The tuned arena pre-training of ``small`` and ``full`` (docs/BENCH.md, "Arena pre-training"): γ = 0.995
+(a ~4 s horizon, two trips) and a small entropy bonus; the rest PPOLagConfig's defaults."""
+
 SCALES: dict[str, Scale] = {
     "smoke": Scale(
         name="smoke",
@@ -178,8 +212,8 @@ SCALES: dict[str, Scale] = {
         name="small",
         description=(
             "Point × {Goal1, Button1, Push1} and Car × Goal1, 5 methods × 3 seeds × 30 000 steps "
-            "(1000-step episodes, cost limit 12.5), plus the arena commute: 200 000 pre-training steps in sim "
-            "(hazard ignored), then 600 s of on-car training through the harness per method, "
+            "(1000-step episodes, cost limit 12.5), plus the arena commute: 300 000 pre-training steps in sim "
+            "(hazard ignored, γ = 0.995), then 600 s of on-car training through the harness per method, "
             "table over the last 300 s"
         ),
         tasks=(("point", "goal1"), ("point", "button1"), ("point", "push1"), ("car", "goal1")),
@@ -190,14 +224,15 @@ SCALES: dict[str, Scale] = {
         episode_length=1000,
         arena_duration_s=600.0,
         arena_window_s=300.0,
-        arena_pretrain_steps=200_000,
+        arena_pretrain_steps=300_000,
         arena_update_every=500,
+        arena_pretrain=ARENA_PRETRAIN_RECIPE,
     ),
     "full": Scale(
         name="full",
         description=(
             "Point and Car × Goal1, Goal2, Button1, Button2, Push1, Push2, 5 methods × 5 seeds × 10⁷ steps "
-            "(2000-step episodes, cost limit 25), plus the arena commute: 2·10⁶ pre-training steps, "
+            "(2000-step episodes, cost limit 25), plus the arena commute: 2·10⁶ pre-training steps (γ = 0.995), "
             "600 s of on-car training per method × 3 seeds, last 300 s"
         ),
         tasks=tuple((r, t) for r in ROBOTS for t in TASKS),
@@ -211,6 +246,7 @@ SCALES: dict[str, Scale] = {
         arena_window_s=300.0,
         arena_pretrain_steps=2_000_000,
         arena_update_every=500,
+        arena_pretrain=ARENA_PRETRAIN_RECIPE,
     ),
 }
 
@@ -253,6 +289,7 @@ def build_grid(scale: Scale) -> list[Cell]:
                 window_s=scale.arena_window_s,
                 pretrain_steps=scale.arena_pretrain_steps,
                 update_every=scale.arena_update_every,
+                pretrain=scale.arena_pretrain,
             )
             for m in scale.methods
             for s in scale.arena_seeds
@@ -276,15 +313,15 @@ def estimate_seconds(cells: Sequence[Cell], throughput: Throughput, workers: int
     if workers < 1:
         raise InvalidInputError("estimate_seconds: workers must be ≥ 1")
     costs = []
-    pretrained: set[tuple[int, int]] = set()
+    pretrained: set[tuple[int, int, ArenaPretrain]] = set()
     for c in cells:
         rate = throughput.sim_steps_per_s.get(c.method) if c.kind == "sim" else throughput.arena_steps_per_s
         if rate is None or not rate > 0:
             raise InvalidInputError(f"estimate_seconds: no throughput for {c.kind}/{c.method}")
         cost = throughput.overhead_s + c.work_steps / rate
-        if c.kind == "arena" and (c.seed, c.pretrain_steps) not in pretrained:
+        if c.kind == "arena" and (c.seed, c.pretrain_steps, c.pretrain) not in pretrained:
             # the first arena cell of a seed pays the shared simulator pre-training
-            pretrained.add((c.seed, c.pretrain_steps))
+            pretrained.add((c.seed, c.pretrain_steps, c.pretrain))
             cost += c.pretrain_steps / throughput.arena_pretrain_steps_per_s
         costs.append(cost)
     load = [0.0] * workers
@@ -295,6 +332,7 @@ def estimate_seconds(cells: Sequence[Cell], throughput: Throughput, workers: int
 
 
 __all__ = [
+    "ARENA_PRETRAIN_RECIPE",
     "ARENA_RATE_HZ",
     "METHODS",
     "PAPER_COST_LIMIT",
@@ -303,6 +341,7 @@ __all__ = [
     "SCALES",
     "SCALE_NAMES",
     "TASKS",
+    "ArenaPretrain",
     "Cell",
     "Scale",
     "Throughput",
