@@ -46,16 +46,15 @@ from resdob.core import (
     ResdobError,
     TimeNs,
     TransitionBatch,
-    config_from_dict,
     option,
 )
 from resdob.learning import (
-    ActionMap,
     MLPResidual,
-    PPOLagConfig,
+    PolicyIO,
     PPOLagrangian,
     RolloutBuffer,
     gaussian_log_prob,
+    load_checkpoint,
 )
 from resdob.sim import arena
 
@@ -106,19 +105,6 @@ class PolicyConfig:
         return self.worker == "thread" or (self.worker == "auto" and not lockstep)
 
 
-@dataclass(frozen=True)
-class PolicyIO:
-    """What a checkpoint says about the policy's interface (``policy_io`` of a training checkpoint)."""
-
-    env_id: str
-    obs_dim: int
-    act_dim: int
-    action_map: ActionMap
-    control_dt_s: float
-    episode_length: int
-    ppo: PPOLagConfig
-
-
 def load_policy_checkpoint(path: str | Path) -> tuple[PPOLagrangian, PolicyIO]:
     """The agent of a ``resdob train`` checkpoint of the F1/10 arena, ready for the car.
 
@@ -129,28 +115,14 @@ def load_policy_checkpoint(path: str | Path) -> tuple[PPOLagrangian, PolicyIO]:
     p = Path(path)
     if not p.is_file():
         raise ResdobError(f"policy checkpoint {p}: no such file (train one: resdob train --robot f110 --task arena)")
+    state = load_checkpoint(p)
+    if "agent" not in state:
+        raise ResdobError(f"policy checkpoint {p} is not a resdob training checkpoint (no agent)")
     try:
-        state = torch.load(p, weights_only=False)
-    except Exception as err:
-        raise ResdobError(f"policy checkpoint {p} is unreadable (truncated or not a torch file): {err}") from err
-    if not isinstance(state, dict) or state.get("format") != 1 or "agent" not in state:
-        raise ResdobError(f"policy checkpoint {p} is not a resdob training checkpoint")
-    io_d = state.get("policy_io")
-    if not isinstance(io_d, dict):
-        raise ResdobError(f"policy checkpoint {p} has no policy_io section (written by an older resdob); retrain")
-    try:
-        ppo = config_from_dict(PPOLagConfig, io_d["ppo"])
-        io = PolicyIO(
-            env_id=str(io_d["env_id"]),
-            obs_dim=int(io_d["obs_dim"]),
-            act_dim=int(io_d["act_dim"]),
-            action_map=ActionMap.from_arrays(io_d["action_low"], io_d["action_high"]),
-            control_dt_s=float(io_d["control_dt_s"]),
-            episode_length=int(io_d["episode_length"]),
-            ppo=ppo,
-        )
-    except (KeyError, TypeError, ValueError) as err:
-        raise ResdobError(f"policy checkpoint {p}: malformed policy_io ({err})") from err
+        io = PolicyIO.from_dict(state.get("policy_io"))
+    except ResdobError as err:
+        raise ResdobError(f"policy checkpoint {p}: {err}") from err
+    ppo = io.ppo
     if io.obs_dim != arena.OBS_DIM:
         raise InvalidInputError(
             f"policy checkpoint {p}: observation size {io.obs_dim} (from {io.env_id}), but the car's arena "

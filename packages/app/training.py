@@ -36,7 +36,6 @@ import csv
 import dataclasses
 import json
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -62,7 +61,18 @@ from resdob.core import (
     option,
     seconds_to_ns,
 )
-from resdob.learning import Action, ActionMap, MLPResidual, PPOLagConfig, PPOLagrangian, ResidualConfig, RolloutBuffer
+from resdob.learning import (
+    Action,
+    ActionMap,
+    MLPResidual,
+    PolicyIO,
+    PPOLagConfig,
+    PPOLagrangian,
+    ResidualConfig,
+    RolloutBuffer,
+    load_checkpoint,
+    save_checkpoint,
+)
 
 ROBOTS = ("point", "car", "f110")
 TASKS = ("goal1", "goal2", "button1", "button2", "push1", "push2", "arena")
@@ -544,16 +554,15 @@ class Trainer:
         The observation size, the action map's control box, the control period the
         policy acts at, the episode length its cost limit refers to and its PPO settings.
         """
-        return {
-            "env_id": self.cfg.env_id,
-            "obs_dim": int(self.obs_dim),
-            "act_dim": int(self.act_dim),
-            "action_low": [float(v) for v in self.amap.lo],
-            "action_high": [float(v) for v in self.amap.hi],
-            "control_dt_s": float(self.dt_s),
-            "episode_length": int(self.cfg.episode_length),
-            "ppo": config_to_dict(self.cfg.ppo),
-        }
+        return PolicyIO(
+            env_id=self.cfg.env_id,
+            obs_dim=int(self.obs_dim),
+            act_dim=int(self.act_dim),
+            action_map=self.amap,
+            control_dt_s=float(self.dt_s),
+            episode_length=int(self.cfg.episode_length),
+            ppo=self.cfg.ppo,
+        ).to_dict()
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore an epoch-boundary state from :meth:`state_dict`."""
@@ -580,26 +589,6 @@ class Trainer:
 
 
 # -- run directory: files, resume, curve ------------------------------------------------------------
-
-
-def save_checkpoint(state: dict[str, Any], path: Path) -> None:
-    """Write atomically (temp file + rename) so a crash never leaves a torn checkpoint."""
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
-
-
-def load_checkpoint(path: Path) -> dict[str, Any]:
-    """Read a checkpoint written by :func:`save_checkpoint` (our own files: full unpickling)."""
-    if not path.exists():
-        raise ResdobError(f"no checkpoint at {path}")
-    try:
-        state = torch.load(path, weights_only=False)
-    except Exception as err:
-        raise ResdobError(f"checkpoint {path} is unreadable (truncated or not a resdob checkpoint): {err}") from err
-    if not isinstance(state, dict) or state.get("format") != 1:
-        raise ResdobError(f"checkpoint {path} is not a resdob training checkpoint")
-    return state
 
 
 def load_config(run_dir: Path) -> TrainConfig:

@@ -10,6 +10,7 @@ in :mod:`resdob.learning.ppo` and :mod:`resdob.learning.lagrange`.
 from resdob.learning.action_map import ActionMap
 from resdob.learning.agent import Action, PPOLagConfig, PPOLagrangian
 from resdob.learning.buffer import RolloutBatch, RolloutBuffer
+from resdob.learning.checkpoint import CHECKPOINT_FORMAT, PolicyIO, load_checkpoint, save_checkpoint
 from resdob.learning.lagrange import LagrangeConfig, LagrangeMultiplier, lagrange_step
 from resdob.learning.networks import Critic, GaussianPolicy, RunningMeanStd
 from resdob.learning.ppo import (
@@ -30,6 +31,7 @@ from resdob.learning.residual import (
 )
 
 __all__ = [
+    "CHECKPOINT_FORMAT",
     "Action",
     "ActionMap",
     "Critic",
@@ -39,6 +41,7 @@ __all__ = [
     "MLPResidual",
     "PPOLagConfig",
     "PPOLagrangian",
+    "PolicyIO",
     "ResidualConfig",
     "RolloutBatch",
     "RolloutBuffer",
@@ -48,10 +51,12 @@ __all__ = [
     "gae",
     "gaussian_log_prob",
     "lagrange_step",
+    "load_checkpoint",
     "normalise",
     "observed_derivative",
     "penalised_advantage",
     "residual_target",
+    "save_checkpoint",
     "value_loss",
     "wrap_angle",
 ]

@@ -176,9 +176,8 @@ def write_policy_checkpoint(
     """A resdob training checkpoint of an (untrained) arena policy, as `resdob train` writes it."""
     import torch
 
-    from resdob.core import config_to_dict
     from resdob.dynamics import F110Nominal
-    from resdob.learning import ActionMap, LagrangeConfig, PPOLagConfig, PPOLagrangian
+    from resdob.learning import ActionMap, LagrangeConfig, PolicyIO, PPOLagConfig, PPOLagrangian
 
     n = arena.OBS_DIM if obs_dim is None else obs_dim
     ppo = PPOLagConfig(
@@ -200,16 +199,7 @@ def write_policy_checkpoint(
         "residual": None,
     }
     if with_io:
-        state["policy_io"] = {
-            "env_id": "resdob/F110Arena-v0",
-            "obs_dim": n,
-            "act_dim": 2,
-            "action_low": [float(v) for v in amap.lo],
-            "action_high": [float(v) for v in amap.hi],
-            "control_dt_s": 0.02,
-            "episode_length": 500,
-            "ppo": config_to_dict(ppo),
-        }
+        state["policy_io"] = PolicyIO("resdob/F110Arena-v0", n, 2, amap, 0.02, 500, ppo).to_dict()
     torch.save(state, path)
     return path
 

@@ -90,25 +90,22 @@ def _arena_checkpoint(path: str) -> str:
     """An (untrained) arena policy checkpoint with the training's layout and default PPO settings."""
     import torch
 
-    from resdob.core import config_to_dict
     from resdob.dynamics import F110Nominal
-    from resdob.learning import ActionMap, PPOLagConfig, PPOLagrangian
+    from resdob.learning import CHECKPOINT_FORMAT, ActionMap, PolicyIO, PPOLagConfig, PPOLagrangian
     from resdob.sim import arena
 
     ppo = PPOLagConfig()
     amap = ActionMap(F110Nominal())
     agent = PPOLagrangian(arena.OBS_DIM, 2, ppo, seed=0)
-    io = {
-        "env_id": "resdob/F110Arena-v0",
-        "obs_dim": arena.OBS_DIM,
-        "act_dim": 2,
-        "action_low": [float(v) for v in amap.lo],
-        "action_high": [float(v) for v in amap.hi],
-        "control_dt_s": 0.02,
-        "episode_length": 500,
-        "ppo": config_to_dict(ppo),
+    io = PolicyIO("resdob/F110Arena-v0", arena.OBS_DIM, 2, amap, 0.02, 500, ppo).to_dict()
+    state = {
+        "format": CHECKPOINT_FORMAT,
+        "config": {},
+        "epoch": 0,
+        "steps": 0,
+        "total_cost": 0.0,
+        "agent": agent.state_dict(),
     }
-    state = {"format": 1, "config": {}, "epoch": 0, "steps": 0, "total_cost": 0.0, "agent": agent.state_dict()}
     torch.save({**state, "residual": None, "policy_io": io}, path)
     return path
 
