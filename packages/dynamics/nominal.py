@@ -77,9 +77,12 @@ def _generic(fn: Callable[[Any, AnyArray], AnyArray]) -> Callable[[Any, AnyArray
 
     @functools.wraps(fn)
     def wrapper(self: Any, x: AnyArray) -> AnyArray:
-        if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (STATE_DIM,) and np.isfinite(x).all():
+        if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (STATE_DIM,):
             fast = getattr(self, fast_name, None)
-            return fast(x) if fast is not None else fn(self, x)
+            # finiteness of six floats: a Python sum is ~4x cheaper than np.isfinite().all(); a
+            # sum that overflows on a finite state only sends it down the (validating) generic path
+            if fast is not None and math.isfinite(sum(x.tolist())):
+                return fast(x)
         x = as_state(x, STATE_DIM, owner=self.name)
         if x.dtype == object:
             with np.errstate(invalid="ignore"):
