@@ -18,7 +18,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
@@ -105,6 +105,14 @@ class _KinematicBase:
     control_dim: ClassVar[int] = 2
     angle_indices: ClassVar[tuple[int, ...]] = (ITH,)
 
+    def __post_init__(self) -> None:
+        _check_positive(self, self.identified_params)
+
+    @property
+    def control_bounds(self) -> ControlBounds:
+        """Both commands in [-1, 1] (the Point's and the Car's box; the F1/10 has its own)."""
+        return ControlBounds((-1.0, -1.0), (1.0, 1.0))
+
     def _speed_rate(self) -> float:
         """Coefficient ``r`` of the drift ``v̇_x = −r·v_x``."""
         raise NotImplementedError
@@ -153,6 +161,11 @@ class _KinematicBase:
         out[IVX, IVX] = -self._speed_rate()
         return out
 
+    @_generic
+    def jac_g(self, x: AnyArray) -> AnyArray:
+        """``∂g/∂x`` = 0 for a constant input matrix, shape ``(6, 2, 6)`` or ``(N, 6, 2, 6)``."""
+        return _Fill(x).zeros(STATE_DIM, 2, STATE_DIM)
+
     def _fast_jac_g(self, x: AnyArray) -> AnyArray:
         return np.zeros((STATE_DIM, 2, STATE_DIM))
 
@@ -179,14 +192,6 @@ class PointNominal(_KinematicBase):
     name: ClassVar[str] = "PointNominal"
     control_names: ClassVar[tuple[str, ...]] = ("c_v", "c_omega")
 
-    def __post_init__(self) -> None:
-        _check_positive(self, tuple(f.name for f in fields(self)))
-
-    @property
-    def control_bounds(self) -> ControlBounds:
-        """Both commands in [-1, 1]."""
-        return ControlBounds((-1.0, -1.0), (1.0, 1.0))
-
     def _speed_rate(self) -> float:
         return self.k_v2
 
@@ -204,11 +209,6 @@ class PointNominal(_KinematicBase):
         out[ITH, 1] = self.k_omega
         out[IVX, 0] = self.k_v2 * self.k_v1
         return out
-
-    @_generic
-    def jac_g(self, x: AnyArray) -> AnyArray:
-        """``∂g/∂x`` = 0, shape ``(6, 2, 6)`` or ``(N, 6, 2, 6)``."""
-        return _Fill(x).zeros(STATE_DIM, 2, STATE_DIM)
 
 
 @dataclass(frozen=True)
@@ -230,14 +230,6 @@ class CarNominal(_KinematicBase):
     name: ClassVar[str] = "CarNominal"
     control_names: ClassVar[tuple[str, ...]] = ("c_l", "c_r")
 
-    def __post_init__(self) -> None:
-        _check_positive(self, tuple(f.name for f in fields(self)))
-
-    @property
-    def control_bounds(self) -> ControlBounds:
-        """Both wheel commands in [-1, 1]."""
-        return ControlBounds((-1.0, -1.0), (1.0, 1.0))
-
     def _speed_rate(self) -> float:
         return self.k_v1
 
@@ -258,11 +250,6 @@ class CarNominal(_KinematicBase):
         out[ITH, 1] = self.k_omega
         out[IVX, 0] = out[IVX, 1] = self.k_v1 * self.k_v2
         return out
-
-    @_generic
-    def jac_g(self, x: AnyArray) -> AnyArray:
-        """``∂g/∂x`` = 0, shape ``(6, 2, 6)`` or ``(N, 6, 2, 6)``."""
-        return _Fill(x).zeros(STATE_DIM, 2, STATE_DIM)
 
 
 @dataclass(frozen=True)
