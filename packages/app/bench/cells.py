@@ -87,14 +87,8 @@ def cell_from_dict(d: dict[str, Any]) -> Cell:
 
 def read_done(cell_dir: Path) -> dict[str, Any] | None:
     """The completion marker of ``cell_dir``, or ``None`` when the cell has not finished."""
-    path = cell_dir / DONE_FILE
-    if not path.is_file():
-        return None
-    try:
-        done: dict[str, Any] = json.loads(path.read_text())
-    except ValueError:
-        return None
-    return done
+    done = read_json(cell_dir / DONE_FILE)
+    return done if isinstance(done, dict) else None
 
 
 def same_cell(d: Any, cell: Cell) -> bool:
@@ -125,7 +119,7 @@ def run_cell(cell: Cell, cell_dir: Path) -> dict[str, Any]:
         ResdobError: The run failed (the scheduler records it and retries).
     """
     cell_dir.mkdir(parents=True, exist_ok=True)
-    prev = _read_json(cell_dir / CELL_FILE)
+    prev = read_json(cell_dir / CELL_FILE)
     if prev is not None and not same_cell(prev, cell):
         _clear(cell_dir)  # a different cell's leftovers: start clean
     write_json_atomic(cell_dir / CELL_FILE, cell_to_dict(cell))
@@ -135,7 +129,8 @@ def run_cell(cell: Cell, cell_dir: Path) -> dict[str, Any]:
     return result
 
 
-def _read_json(path: Path) -> Any:
+def read_json(path: Path) -> Any:
+    """The JSON in ``path``, or ``None`` when it is missing, unreadable or torn."""
     try:
         return json.loads(path.read_text())
     except (OSError, ValueError):
@@ -269,7 +264,7 @@ def pretrain_arena_policy(cell: Cell, root: Path) -> tuple[Path, dict[str, Any]]
     d.mkdir(parents=True, exist_ok=True)
     want = config_to_dict(cfg)
     with _locked(d / ".lock"):
-        done = _read_json(d / DONE_FILE)
+        done = read_json(d / DONE_FILE)
         ckpt = d / tr.CHECKPOINT
         if isinstance(done, dict) and done.get("config") == want and ckpt.is_file():
             return ckpt, {**done, "cached": True}
@@ -452,6 +447,7 @@ __all__ = [
     "pretrain_arena_policy",
     "pretrain_config",
     "read_done",
+    "read_json",
     "read_trips",
     "run_cell",
     "train_config",

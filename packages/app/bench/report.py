@@ -18,7 +18,6 @@ Reads every finished cell under ``out/`` (its ``DONE.json``, ``metrics.csv``,
 from __future__ import annotations
 
 import csv
-import json
 import math
 from collections import defaultdict
 from collections.abc import Sequence
@@ -34,7 +33,9 @@ from resdob.app.bench.cells import (
     arena_table,
     cell_from_dict,
     read_done,
+    read_json,
     read_trips,
+    write_json_atomic,
 )
 from resdob.app.bench.grid import METHODS, Cell, cost_limit_for
 
@@ -182,7 +183,7 @@ def build_report(out: Path) -> dict[str, Any]:
     _write_summary(rdir, rows_out, claims)
     f110 = _arena_report(rdir, arena, plt)
     figures += f110.pop("figures")
-    meta = _read_json(out / "bench.json")
+    meta = read_json(out / "bench.json")
     result = {
         "report": str(rdir),
         "cells": len(cells),
@@ -191,28 +192,10 @@ def build_report(out: Path) -> dict[str, Any]:
         "summary_rows": rows_out,
         "claims": claims,
         "f110": f110,
-        "scale": meta.get("scale") if meta else None,
+        "scale": meta.get("scale") if isinstance(meta, dict) else None,
     }
-    (rdir / "report.json").write_text(json.dumps(_jsonable(result), indent=2, sort_keys=True))
+    write_json_atomic(rdir / "report.json", result)
     return result
-
-
-def _read_json(path: Path) -> dict[str, Any] | None:
-    try:
-        d: dict[str, Any] = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    return d
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 SUMMARY_COLUMNS = (
