@@ -113,9 +113,10 @@ def load_policy_checkpoint(path: str | Path) -> tuple[PPOLagrangian, PolicyIO]:
         InvalidInputError: The checkpoint's policy does not fit the car (observation or action size).
     """
     p = Path(path)
-    if not p.is_file():
-        raise ResdobError(f"policy checkpoint {p}: no such file (train one: resdob train --robot f110 --task arena)")
-    state = load_checkpoint(p)
+    try:
+        state = load_checkpoint(p)
+    except ResdobError as err:
+        raise ResdobError(f"policy {err} (train one: resdob train --robot f110 --task arena)") from err
     if "agent" not in state:
         raise ResdobError(f"policy checkpoint {p} is not a resdob training checkpoint (no agent)")
     try:

@@ -369,8 +369,9 @@ class Trainer:
             if est is not None:
                 d = np.asarray(est.d_hat).reshape(n, -1)[i]
                 bound = np.broadcast_to(np.asarray(est.bound, dtype=np.float64), (n,))[i]
-                fault = est.fault if est.faulted is None or bool(est.faulted[i]) else None  # this env's own fault
-                ctx = dataclasses.replace(ctx, disturbance=DisturbanceEstimate(est.t_ns, d, float(bound), fault))
+                ctx = dataclasses.replace(
+                    ctx, disturbance=DisturbanceEstimate(est.t_ns, d, float(bound), est.fault_of(i))
+                )
             res = flt.filter(self.x[i], u_rl[i], ctx)
             u[i] = res.u
             inter[i] = res.intervened
@@ -394,8 +395,7 @@ class Trainer:
                 prior = pf + np.einsum("bij,bj->bi", pg, self.u_prev)
             for i in range(n):
                 d_true = self.true_d[i]
-                healthy = est.fault is None or (est.faulted is not None and not bool(est.faulted[i]))
-                if d_true is not None and not self.fresh[i] and healthy:
+                if d_true is not None and not self.fresh[i] and est.fault_of(i) is None:
                     left = d_true if prior is None else d_true - prior[i]
                     dob_errors.append(float(np.linalg.norm(d_hat[i, ch] - left[ch])))
         stored = action.action.copy()

@@ -47,6 +47,12 @@ class DisturbanceEstimate:
         """True when no fault was reported."""
         return self.fault is None
 
+    def fault_of(self, i: int) -> str | None:
+        """The fault that applies to environment ``i`` of a batch (``None``: it is healthy)."""
+        if self.fault is None or (self.faulted is not None and not bool(self.faulted[i])):
+            return None
+        return self.fault
+
 
 @runtime_checkable
 class DisturbanceObserver(Protocol):

@@ -112,3 +112,14 @@ def test_xdot_single_and_batch(unicycle):
     batch = xdot(unicycle, np.stack([x, x]), np.stack([u, u]))
     np.testing.assert_allclose(batch, np.stack([single, single]))
     np.testing.assert_allclose(single, unicycle.f(x) + unicycle.g(x) @ u)
+
+
+def test_fault_of_names_only_the_masked_environments() -> None:
+    from resdob.core import DisturbanceEstimate
+
+    d = np.zeros((3, 2))
+    masked = DisturbanceEstimate(0, d, np.zeros(3), fault="non-finite input", faulted=np.array([False, True, False]))
+    assert [masked.fault_of(i) for i in range(3)] == [None, "non-finite input", None]
+    everyone = DisturbanceEstimate(0, d, np.zeros(3), fault="gap")  # no mask: the fault applies to all
+    assert [everyone.fault_of(i) for i in range(3)] == ["gap"] * 3
+    assert DisturbanceEstimate(0, d, np.zeros(3)).fault_of(1) is None
