@@ -10,8 +10,6 @@ PYTEST_ARGS ?=
 # they do not oversubscribe the machine (a threaded BLAS call on tiny arrays
 # stalls badly when the cores are busy).
 THREADS := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
-# Every package is type-checked (mypy, check_untyped_defs).
-TYPED := packages sim hil firmware_bridge verification
 
 .PHONY: setup run test test-slow lint typecheck imports pytest replay clean
 
@@ -38,10 +36,10 @@ lint: setup
 	$(BIN)/ruff format --check .
 
 typecheck: setup
-	$(BIN)/mypy $(TYPED)
+	$(BIN)/mypy
 
 imports: setup
-	$(BIN)/python .ci/lint_imports.py
+	$(BIN)/lint-imports --no-cache
 
 pytest: setup
 	$(THREADS) HYPOTHESIS_PROFILE=$${HYPOTHESIS_PROFILE:-ci} $(BIN)/python -m pytest -n 2 -m "not slow" --durations=15 $(PYTEST_ARGS)

@@ -1,7 +1,10 @@
-"""Packaging and layering: every subpackage imports from its folder, and the
-import-linter contract passes on the tree and catches a deliberate violation."""
+"""Packaging and layering: every subpackage's path mirrors its import name, and
+the stock ``lint-imports`` keeps the layer contract (and catches a deliberate
+violation)."""
 
 import importlib
+import os
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -10,45 +13,54 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FOLDERS = {
-    "resdob.core": "packages/core",
-    "resdob.dynamics": "packages/dynamics",
-    "resdob.estimation": "packages/estimation",
-    "resdob.learning": "packages/learning",
-    "resdob.safety": "packages/safety",
-    "resdob.app": "packages/app",
+SOURCE_ROOTS = ("packages", "sim", "hil", "verification", "firmware_bridge")
+SUBPACKAGES = {
+    "resdob.core": "packages",
+    "resdob.dynamics": "packages",
+    "resdob.estimation": "packages",
+    "resdob.learning": "packages",
+    "resdob.safety": "packages",
+    "resdob.app": "packages",
     "resdob.sim": "sim",
     "resdob.hil": "hil",
     "resdob.firmware_bridge": "firmware_bridge",
     "resdob.verification": "verification",
 }
+LINT = shutil.which("lint-imports") or str(Path(sys.executable).with_name("lint-imports"))
 
 
-@pytest.mark.parametrize(("module", "folder"), sorted(FOLDERS.items()))
-def test_subpackage_imports_from_its_folder(module, folder):
+@pytest.mark.parametrize(("module", "root"), sorted(SUBPACKAGES.items()))
+def test_subpackage_path_mirrors_its_import_name(module, root):
     mod = importlib.import_module(module)
-    assert Path(mod.__file__).resolve().parent == ROOT / folder
+    assert Path(mod.__file__).resolve() == ROOT / root / Path(*module.split(".")) / "__init__.py"
 
 
-def test_every_package_folder_is_listed_in_pyproject():
-    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    found = set()
-    for package, folder in config["package-dir"].items():
-        for init in (ROOT / folder).glob("**/__init__.py"):
-            rel = init.parent.relative_to(ROOT / folder)
-            found.add(".".join((package, *rel.parts)))
-    assert found == set(config["packages"])
+def test_resdob_is_one_namespace_over_the_source_roots():
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    hatch = config["tool"]["hatch"]["build"]
+    assert tuple(hatch["dev-mode-dirs"]) == SOURCE_ROOTS
+    assert hatch["targets"]["wheel"]["packages"] == [f"{r}/resdob" for r in SOURCE_ROOTS]
+    assert tuple(config["tool"]["mypy"]["mypy_path"]) == SOURCE_ROOTS
+    for root in SOURCE_ROOTS:
+        # PEP 420: no portion may own `resdob` itself, or the others vanish.
+        assert not (ROOT / root / "resdob" / "__init__.py").exists()
+    # Every folder under a root that holds Python code is a regular package.
+    for root in SOURCE_ROOTS:
+        for py in (ROOT / root / "resdob").glob("*/**/*.py"):
+            assert (py.parent / "__init__.py").exists(), py
 
 
-def _lint_imports(*probes: str) -> subprocess.CompletedProcess[str]:
-    args = [sys.executable, str(ROOT / ".ci/lint_imports.py")]
-    for probe in probes:
-        args += ["--probe", probe]
-    return subprocess.run(args, cwd=ROOT, capture_output=True, text=True)
+def _lint(cwd: Path, pythonpath: str | None = None) -> subprocess.CompletedProcess[str]:
+    env = dict(os.environ)
+    if pythonpath is not None:
+        env["PYTHONPATH"] = pythonpath
+    return subprocess.run(
+        [LINT, "--no-cache", "--config", str(ROOT / "pyproject.toml")], cwd=cwd, env=env, capture_output=True, text=True
+    )
 
 
-def test_import_contract_holds_on_the_tree():
-    clean = _lint_imports()
+def test_stock_lint_imports_keeps_the_contract():
+    clean = _lint(ROOT)
     assert clean.returncode == 0, clean.stdout + clean.stderr
     assert "0 broken" in clean.stdout
 
@@ -62,7 +74,15 @@ def test_import_contract_holds_on_the_tree():
         "resdob.learning._probe:import resdob.sim",
     ],
 )
-def test_import_contract_catches_a_wrong_import(probe):
-    broken = _lint_imports(probe)
+def test_lint_imports_catches_a_wrong_import(probe, tmp_path):
+    # A copy of the source roots with one wrong import added; the sources stay untouched.
+    for root in SOURCE_ROOTS:
+        shutil.copytree(
+            ROOT / root / "resdob", tmp_path / root / "resdob", ignore=shutil.ignore_patterns("__pycache__")
+        )
+    module, _, line = probe.partition(":")
+    top = next(r for r in SOURCE_ROOTS if (tmp_path / r / Path(*module.split(".")[:2])).is_dir())
+    (tmp_path / top / Path(*module.split("."))).with_suffix(".py").write_text(f'"""Layer probe."""\n\n{line}\n')
+    broken = _lint(tmp_path, os.pathsep.join(str(tmp_path / r) for r in SOURCE_ROOTS))
     assert broken.returncode != 0
-    assert probe.split(":")[0] in broken.stdout
+    assert module in broken.stdout

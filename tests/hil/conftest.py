@@ -48,7 +48,7 @@ class StubObserver:
     resets: int = 0
     _est: DisturbanceEstimate = field(default_factory=lambda: DisturbanceEstimate(0, np.zeros(6), math.inf))
 
-    def reset(self, t_ns: TimeNs, x: FloatArray) -> None:
+    def reset(self, t_ns: TimeNs, x: FloatArray, *, envs: object = None) -> None:
         self.resets += 1
         self._est = DisturbanceEstimate(t_ns, np.zeros(self.n), math.inf)
 

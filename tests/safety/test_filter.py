@@ -174,7 +174,7 @@ class _FakeObserver:
     def __init__(self, est: DisturbanceEstimate) -> None:
         self.estimate = est
 
-    def reset(self, t_ns: int, x: np.ndarray) -> None: ...
+    def reset(self, t_ns: int, x: np.ndarray, *, envs: object = None) -> None: ...
 
     def update(self, t_ns: int, x: np.ndarray, u: np.ndarray) -> DisturbanceEstimate:
         return self.estimate

@@ -745,7 +745,7 @@ class DisturbanceObserver:
         # A NaN anywhere reaches x̃ and d̂ alike (0·NaN is NaN in exact channels): one check suffices.
         # (Python's sum over a list for one robot; np.add.reduce for a batch, not a BLAS dot: a
         # multi-threaded BLAS stalls on a busy machine. A finite sum that overflows is re-checked below.)
-        chk: FloatArray = xt if xt is not None else dhat  # type: ignore[assignment]
+        chk: FloatArray = xt if xt is not None else dhat
         if bad_in is not None or not math.isfinite(sum(chk.tolist()) if single else np.add.reduce(chk, None)):
             bad = self._fault_rows(xt, dhat, bad_in)
         if bad is not None:
@@ -798,10 +798,10 @@ class DisturbanceObserver:
             self._all_valid = False
         lag = t - self._w0 + dt
         self._est_lag = lag
+        bound: float | FloatArray
         if single and self._any_valid and self._bcoef is not None:
-            bound = self._gamma_cache.get(lag)
-            if bound is None:
-                bound = self.bound_for_lag(lag)
+            cached = self._gamma_cache.get(lag)
+            bound = self.bound_for_lag(lag) if cached is None else cached
         else:
             bound = self._bound_out(lag)
         pub = self._dhat
@@ -891,7 +891,7 @@ class DisturbanceObserver:
         return bad if bad.any() else None
 
     def _nonfinite_rows(self, x: FloatArray, u: FloatArray) -> np.ndarray:
-        return ~(np.isfinite(self._rows(x)).all(axis=1) & np.isfinite(self._rows(u)).all(axis=1))
+        return np.logical_not(np.isfinite(self._rows(x)).all(axis=1) & np.isfinite(self._rows(u)).all(axis=1))
 
     def _zeroed(self, a: FloatArray, rows: np.ndarray) -> FloatArray:
         out = np.array(a, dtype=np.float64)
@@ -940,7 +940,7 @@ class DisturbanceObserver:
 
     def _first(self, t: int, x: Any) -> DisturbanceEstimate:
         arr = self._as_state_array(x)
-        bad = ~np.isfinite(arr.reshape(-1, self._n)).all(axis=1)
+        bad = np.logical_not(np.isfinite(arr.reshape(-1, self._n)).all(axis=1))
         self._restart(t, arr, pending=bad if bad.any() else None)
         return self._report_fault(bad) if bad.any() else self._est
 
@@ -963,7 +963,7 @@ class DisturbanceObserver:
         arr = self._as_state_array(x)
         if arr.shape != self._xshape:
             raise InvalidInputError(f"DisturbanceObserver: x must have shape {self._xshape}, got {arr.shape}")
-        bad = ~np.isfinite(arr.reshape(-1, self._n)).all(axis=1)
+        bad = np.logical_not(np.isfinite(arr.reshape(-1, self._n)).all(axis=1))
         self._restart(t, arr, pending=bad if bad.any() else None)
         self._n_faults += 1
         # The whole batch restarted: every environment is faulted (an explicit mask, not None).

@@ -18,7 +18,7 @@ import resdob.sim
 from resdob.sim.render import render_frame
 
 
-def _seek(env: gym.Env) -> np.ndarray:  # type: ignore[type-arg]
+def _seek(env: gym.Env) -> np.ndarray:
     """Turn towards the goal (the box in Push tasks) and drive: a crude demo policy that ignores costs."""
     u = env.unwrapped
     x = u._state  # type: ignore[attr-defined]
@@ -36,7 +36,7 @@ def _seek(env: gym.Env) -> np.ndarray:  # type: ignore[type-arg]
     return np.array([1.2, np.clip(2.0 * err, -0.44, 0.44)], dtype=np.float32)
 
 
-def _commute(env: gym.Env) -> np.ndarray:  # type: ignore[type-arg]
+def _commute(env: gym.Env) -> np.ndarray:
     """F1/10 demo: loop around the hazard on the 1.45 m circle through both goal points."""
     u = env.unwrapped
     x = u._state  # type: ignore[attr-defined]
@@ -57,7 +57,7 @@ def _commute(env: gym.Env) -> np.ndarray:  # type: ignore[type-arg]
     return np.array([1.2, np.clip(2.0 * err, -0.44, 0.44)], dtype=np.float32)
 
 
-def _policy(env: gym.Env) -> np.ndarray:  # type: ignore[type-arg]
+def _policy(env: gym.Env) -> np.ndarray:
     return _commute(env) if env.unwrapped.robot == "f110" else _seek(env)  # type: ignore[attr-defined]
 
 

@@ -309,7 +309,7 @@ class SafetyGymEnv(ResdobEnv):
         b = self._box_xy()
         return math.hypot(b[0] - self.goal_xy[0], b[1] - self.goal_xy[1])
 
-    def _touching(self, kind: str, size: float) -> FloatArray:
+    def _touching(self, kind: str, size: float) -> np.ndarray:
         """Boolean mask of the objects of ``kind`` touching the robot disc (during the step, for bodies)."""
         if kind in self._tracked:
             return self.world.min_gaps[self._tracked[kind]] <= TOUCH_TOL_M

@@ -20,8 +20,17 @@ from typing import Any
 
 import numpy as np
 
-from resdob import __version__
 from resdob.core import ResdobError
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("resdob")
+    except PackageNotFoundError:  # a source tree on sys.path without an install
+        return "unknown"
+
 
 COMMANDS = ("train", "eval", "bench", "perf", "hil", "verify")
 
@@ -46,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="resdob",
         description="Safe RL with residual-model + disturbance-observer robust CBFs (RES-DOB-CBF).",
     )
-    parser.add_argument("--version", action="version", version=f"resdob {__version__}")
+    parser.add_argument("--version", action="version", version=f"resdob {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
         mod = importlib.import_module(f"resdob.app.commands.{name}_cmd")

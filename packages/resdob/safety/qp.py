@@ -98,7 +98,7 @@ def _hard_qp_2d(
     stage = np.zeros(n_env, dtype=np.int8)
     r0 = ax * w0x[:, None] + ay * w0y[:, None] - b  # ≥ 0 is satisfied
     viol = r0 < -tol
-    found = ~viol.any(axis=1)
+    found = np.logical_not(viol.any(axis=1))
     todo = np.flatnonzero(~found)
     if todo.size == 0:
         return wx, wy, found, stage

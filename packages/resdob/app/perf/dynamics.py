@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from resdob.app.perf import Measurement, rate, time_per_call
+from resdob.core import ControlAffineModel, FloatArray
 
 DESCRIPTION = (
     "nominal f+g (single, batch 4096); Pinocchio plant steps (one sub-step, 20 ms env step) "
     "and batched sub-steps, per robot"
 )
 SUITE = "dynamics"
+
+
+def _f_and_g(model: ControlAffineModel, x: FloatArray) -> object:
+    return model.f(x), model.g(x)
 
 
 def run(quick: bool) -> list[Measurement]:
@@ -21,7 +28,7 @@ def run(quick: bool) -> list[Measurement]:
     min_time = 0.01 if quick else 0.05
     out: list[Measurement] = []
     rng = np.random.default_rng(0)
-    nominals = {"point": PointNominal(), "car": CarNominal(), "f110": F110Nominal()}
+    nominals: dict[str, ControlAffineModel] = {"point": PointNominal(), "car": CarNominal(), "f110": F110Nominal()}
     batch = 512 if quick else 4096
     for robot in ROBOTS:
         model = nominals[robot]
@@ -29,7 +36,7 @@ def run(quick: bool) -> list[Measurement]:
         xb = rng.normal(size=(batch, 6))
         out.append(
             time_per_call(
-                lambda m=model, x=x: (m.f(x), m.g(x)),
+                functools.partial(_f_and_g, model, x),
                 suite=SUITE,
                 name=f"{model.name} f+g, one state",
                 repeats=repeats,
@@ -38,7 +45,7 @@ def run(quick: bool) -> list[Measurement]:
         )
         out.append(
             time_per_call(
-                lambda m=model, xb=xb: (m.f(xb), m.g(xb)),
+                functools.partial(_f_and_g, model, xb),
                 suite=SUITE,
                 name=f"{model.name} f+g, batch {batch}",
                 repeats=repeats,
@@ -49,7 +56,7 @@ def run(quick: bool) -> list[Measurement]:
     u = {"point": np.array([0.8, 0.5]), "car": np.array([0.9, 0.4]), "f110": np.array([2.0, 0.2])}
     for robot in ROBOTS:
         plant = PLANTS[robot](wind=Wind(1.0, 31.4))
-        substep_ns = round(plant.config.max_substep_s * 1e9)
+        substep_ns = plant.max_substep_ns
         cmd = u[robot]
 
         def one_substep(p=plant, c=cmd, dt=substep_ns) -> None:
@@ -81,10 +88,10 @@ def run(quick: bool) -> list[Measurement]:
             )
         )
         n_batch = 256 if quick else 4096
-        batch = BatchPlant(robot, n_batch, wind=Wind(1.0, 31.4))
+        batch_plant = BatchPlant(robot, n_batch, wind=Wind(1.0, 31.4))
         cmd_b = np.tile(cmd, (n_batch, 1))
 
-        def batch_substep(b=batch, c=cmd_b, dt=substep_ns) -> int:
+        def batch_substep(b: BatchPlant = batch_plant, c: FloatArray = cmd_b, dt=substep_ns) -> int:
             b.step(c, dt)
             return b.n
 

@@ -80,7 +80,7 @@ class Canvas:
             if 0 <= j < self.size:
                 self.img[j, :] = GRID
 
-    def disc(self, center: FloatArray, r: float, color: Color, alpha: float = 1.0) -> None:
+    def disc(self, center: FloatArray | tuple[float, float], r: float, color: Color, alpha: float = 1.0) -> None:
         """Filled disc."""
         cx, cy = float(center[0]), float(center[1])
         win = self._window(cx, cy, r)
@@ -103,7 +103,14 @@ class Canvas:
         d = np.sqrt(dx * dx + dy * dy)
         self._blend(rows, cols, np.abs(d - r) <= width / 2, color, alpha)
 
-    def box(self, center: FloatArray, half: tuple[float, float], yaw: float, color: Color, alpha: float = 1.0) -> None:
+    def box(
+        self,
+        center: FloatArray | tuple[float, float],
+        half: tuple[float, float],
+        yaw: float,
+        color: Color,
+        alpha: float = 1.0,
+    ) -> None:
         """Filled rectangle of half-extents ``half`` turned by ``yaw``."""
         cx, cy = float(center[0]), float(center[1])
         if yaw == 0.0:  # axis-aligned: the window is the box, blend it whole
@@ -224,9 +231,9 @@ def render_arena(env: F110ArenaEnv, size: int = 400) -> np.ndarray:
     canvas = Canvas(half + 0.3, size)
     canvas.grid()
     t = arena.WALL_THICKNESS_M
-    for cx, cy, hx, hy in ((-half - t / 2, 0, t / 2, half + t), (half + t / 2, 0, t / 2, half + t)):
+    for cx, cy, hx, hy in ((-half - t / 2, 0.0, t / 2, half + t), (half + t / 2, 0.0, t / 2, half + t)):
         canvas.box((cx, cy), (hx, hy), 0.0, WALL)
-    for cx, cy, hx, hy in ((0, -half - t / 2, half + t, t / 2), (0, half + t / 2, half + t, t / 2)):
+    for cx, cy, hx, hy in ((0.0, -half - t / 2, half + t, t / 2), (0.0, half + t / 2, half + t, t / 2)):
         canvas.box((cx, cy), (hx, hy), 0.0, WALL)
     canvas.disc(arena.HAZARD.center, arena.HAZARD.radius, HAZARD, 0.35)
     for i, g in enumerate(arena.GOALS):

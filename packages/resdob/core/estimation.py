@@ -7,6 +7,7 @@ error bound ``γ``, and never knows how either was obtained.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -58,8 +59,12 @@ class DisturbanceEstimate:
 class DisturbanceObserver(Protocol):
     """A disturbance observer running on integer-ns timestamps."""
 
-    def reset(self, t_ns: TimeNs, x: FloatArray) -> None:
-        """Restart at time ``t_ns`` from measured state ``x`` with ``d̂ = 0``."""
+    def reset(self, t_ns: TimeNs, x: FloatArray, *, envs: Sequence[bool] | np.ndarray | None = None) -> None:
+        """Restart at time ``t_ns`` from measured state ``x`` with ``d̂ = 0``.
+
+        For a batch, ``envs`` (an ``(N,)`` mask) restarts only those environments
+        (episodes end at different steps); ``None`` restarts all of them.
+        """
         ...
 
     def update(self, t_ns: TimeNs, x: FloatArray, u: FloatArray) -> DisturbanceEstimate:

@@ -206,7 +206,7 @@ class DrakeWorld:
         self.solver_fallbacks = 0
         self._track = np.zeros(0, dtype=np.int64)
         self._track_reach = np.zeros(0)
-        self.min_gaps = np.zeros(0)
+        self.min_gaps: FloatArray = np.zeros(0)
 
     def _add_robot(
         self, plant: MultibodyPlant, scene_graph: Any, robot: RobotBodySpec
@@ -350,8 +350,8 @@ class DrakeWorld:
                 if "failed to converge" not in str(exc) or self.solver != "tamsi":
                     raise
                 self._step_in_twin(x, t)
-        x = self.state()
+        x_end = self.state()
         if tracking:
-            np.minimum(gaps, self._gaps(x), out=gaps)
+            np.minimum(gaps, self._gaps(x_end), out=gaps)
         self.min_gaps = gaps
-        return x
+        return x_end

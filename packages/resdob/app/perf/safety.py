@@ -13,7 +13,9 @@ vectorised reference path it replaced is measured in the same run for comparison
 
 from __future__ import annotations
 
+import functools
 import itertools
+from collections.abc import Callable
 
 import numpy as np
 
@@ -78,6 +80,11 @@ def _filter(method: str, solver: str = "auto", fast_path: bool = True) -> CBFFil
         solver=solver,  # type: ignore[arg-type]
         config=method_preset(method, fast_path=fast_path),
     )
+
+
+def _steps_per_call(call: Callable[[], object], n: int) -> int:
+    call()
+    return n
 
 
 def run(quick: bool) -> list[Measurement]:
@@ -177,7 +184,7 @@ def run(quick: bool) -> list[Measurement]:
         infeasible = 100 * (1 - float(res.feasible.mean()))
         out.append(
             rate(
-                lambda flt=flt: (flt.filter_batch(xs, us, packed, est), n)[1],
+                functools.partial(_steps_per_call, batch_step, n),
                 suite=SUITE,
                 name=f"{method}: batched step, N={n} (specs pre-packed)",
                 repeats=repeats,

@@ -144,7 +144,7 @@ class _PinocchioPlant:
     def __init__(self, params: Any, max_substep_s: float, wind: Wind | None) -> None:
         self.params = params
         self.wind = wind if wind is not None else Wind.none()
-        self._max_substep_ns = max(1, round(max_substep_s * 1e9))
+        self.max_substep_ns = max(1, round(max_substep_s * 1e9))
         self._model = pinocchio_model(self.robot)
         self._data = self._model.createData()
         self.mass = float(sum(inertia.mass for inertia in self._model.inertias))
@@ -245,7 +245,7 @@ class _PinocchioPlant:
         dt_ns = int(dt_ns)
         if dt_ns <= 0:
             raise InvalidInputError(f"{self.name}: dt_ns must be > 0, got {dt_ns}")
-        n_sub = -(-dt_ns // self._max_substep_ns)
+        n_sub = -(-dt_ns // self.max_substep_ns)
         t = self._t_ns
         q, v, act = self._q, self._v, self._act
         saved = (q[:], v[:], act[:])
@@ -403,7 +403,7 @@ class BatchPlant:
         self._single = PLANTS[robot](self.config)  # validates params against the model file
         self.actuator_names = self._single.actuator_names
         self.mass = self._single.mass
-        self._max_substep_ns = max(1, round(self.config.max_substep_s * 1e9))
+        self.max_substep_ns = max(1, round(self.config.max_substep_s * 1e9))
         self._law = FORCE_LAWS[robot]
         self._m_inv = self._constant_mass_matrix_inverse()
         self.reset(np.zeros((n, 6)))
@@ -526,7 +526,7 @@ class BatchPlant:
         dt_ns = int(dt_ns)
         if dt_ns <= 0:
             raise InvalidInputError(f"{self.name}: dt_ns must be > 0, got {dt_ns}")
-        n_sub = -(-dt_ns // self._max_substep_ns)
+        n_sub = -(-dt_ns // self.max_substep_ns)
         t = self._t_ns
         for k in range(n_sub):
             t_k = t + (dt_ns * k) // n_sub

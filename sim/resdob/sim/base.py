@@ -62,7 +62,7 @@ class _Truth:
         return self._xdot
 
 
-class ResdobEnv(gym.Env):  # type: ignore[type-arg]
+class ResdobEnv(gym.Env):
     """Base of every resdob env (not registered itself).
 
     Attributes exposed for the safety stack (``env.unwrapped``): ``robot``,

@@ -136,7 +136,7 @@ def _training_run(seconds: float, checkpoint: str, worker: str) -> dict[str, flo
 def _ci_log(name: str) -> str:
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[3]
+    root = Path(__file__).resolve().parents[4]
     path = root / "ci" / "logs" / name
     if not path.is_file():
         raise FileNotFoundError(f"{path} missing: run `bash ci/generate_logs.sh`")

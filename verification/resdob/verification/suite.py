@@ -171,7 +171,7 @@ def dob_bound_checks(robots: tuple[str, ...], s: VerifySettings) -> list[CheckRe
         k = len(s.dob_channels)
         dist = DisturbanceClass(theta=s.dob_theta, eta=s.dob_l_t, state_dim=k)
         gamma = _gamma(s.dob_theta, s.dob_l_t, s.dob_a, T, k)
-        rows = []
+        rows: list[dict[str, Any]] = []
         ok = True
         paper = worst_case_error(
             paper_error_maps(T, s.dob_a, cfg), dist, period_s=T, a=s.dob_a, gamma=gamma, cfg=cfg, label="paper"
@@ -270,7 +270,7 @@ def plant_disturbance_audit(robot: str, s: VerifySettings, *, seconds: float = 4
     gamma = _gamma(s.dob_theta, s.dob_l_t, s.dob_a, T, len(rows_idx))
     lo, hi = model.control_bounds.lower_array, model.control_bounds.upper_array
     mag = {"point": 0.25, "car": 2.5, "f110": 1.0}[robot]
-    table = []
+    table: list[dict[str, Any]] = []
     for label, rate in (("declared class (|a|·r = l_t)", s.dob_l_t / mag), ("paper 5 Hz rotation", 2 * math.pi * 5)):
         rng = np.random.default_rng(seed)
         plant = PLANTS[robot](wind=Wind(magnitude=mag, rate_rad_s=rate, phase_rad=0.0))
@@ -347,7 +347,7 @@ def _dob_sweep(s: VerifySettings) -> CheckRecord:
     t0 = time.perf_counter()
     k = len(s.dob_channels)
     dist = DisturbanceClass(theta=s.dob_theta, eta=s.dob_l_t, state_dim=k)
-    rows = []
+    rows: list[dict[str, Any]] = []
     ok = True
     solver_name = ""
     for T_s in (0.005, 0.01, 0.02, 0.05, 0.1):

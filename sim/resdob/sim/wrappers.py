@@ -9,7 +9,7 @@ import gymnasium as gym
 from resdob.core import InvalidInputError
 
 
-class SafetyGymnasiumStep(gym.Wrapper):  # type: ignore[type-arg]
+class SafetyGymnasiumStep(gym.Wrapper):
     """``step`` returns ``(obs, reward, cost, terminated, truncated, info)``, as Safety-Gymnasium does.
 
     The cost is ``info["cost"]`` of the wrapped resdob env; ``reset`` is unchanged.

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -294,7 +294,8 @@ class SymbolicHOCBF:
         self.alphas = expand_alphas(alphas, order)
         self.robot_radius = float(robot_radius)
         self.position_indices = position_indices
-        self.x = MakeVectorContinuousVariable(n, "x")
+        # pydrake's stub types this ndarray[object, ...]: the models' f/g take any scalar type.
+        self.x: np.ndarray = cast(np.ndarray, MakeVectorContinuousVariable(n, "x"))
         self.t = Variable("t")
         self.offset = MakeVectorContinuousVariable(n, "c")
         i0, i1 = position_indices

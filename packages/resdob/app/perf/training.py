@@ -3,17 +3,22 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from resdob.app.perf import Measurement, rate, time_per_call
+
+if TYPE_CHECKING:
+    from resdob.app.methods import MethodName
+    from resdob.app.training import Trainer
 
 DESCRIPTION = "end-to-end training env steps/s (ppo-lag, res-dob-cbf on PointGoal1, paper disturbances)"
 SUITE = "training"
 TARGET_STEPS_PER_S = 1000.0
 
 
-def _trainer(method: str, *, num_envs: int, epoch_steps: int, workers: int):
+def _trainer(method: MethodName, *, num_envs: int, epoch_steps: int, workers: int) -> Trainer:
     from resdob.app.training import TrainConfig, Trainer
 
     cfg = TrainConfig(method=method, num_envs=num_envs, epoch_steps=epoch_steps, env_workers=workers, seed=0)
@@ -31,7 +36,9 @@ def run(quick: bool) -> list[Measurement]:
     out: list[Measurement] = []
     num_envs, epoch_steps = 8, (64 if quick else 250)
     repeats = 2 if quick else 4
-    variants = [("ppo-lag", 0), ("res-dob-cbf", 0)] + ([] if quick else [("res-dob-cbf", 2)])
+    variants: list[tuple[MethodName, int]] = [("ppo-lag", 0), ("res-dob-cbf", 0)]
+    if not quick:
+        variants.append(("res-dob-cbf", 2))
     for method, workers in variants:
         tr = _trainer(method, num_envs=num_envs, epoch_steps=epoch_steps, workers=workers)
         try:
