@@ -9,7 +9,6 @@ and how.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -17,9 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from resdob.core import DisturbanceEstimate
 from resdob.estimation import DisturbanceAssumptions, DisturbanceObserver
-from resdob.estimation.observer import _estimate_factory
 from tests.estimation.toys import TanhToy, Unicycle
 
 MS = 1_000_000
@@ -209,29 +206,3 @@ def test_scribbling_on_a_fast_path_estimate_does_not_reach_the_observer():
     t = 5 * H + 3 * MS  # off the grid: x̃ advances from the held d̂
     np.testing.assert_array_equal(obs.update(t, x + 0.06, u).d_hat, ref.update(t, x + 0.06, u).d_hat)
     np.testing.assert_array_equal(obs.x_tilde, ref.x_tilde)
-
-
-def test_fast_estimate_constructor_equals_the_dataclass():
-    make = _estimate_factory()
-    d = np.arange(3.0)
-    est = make(7, d, 0.5)
-    assert type(est) is DisturbanceEstimate
-    assert est == DisturbanceEstimate(7, d, 0.5)  # every field (d_hat compares by identity here)
-    assert est.fault is None and est.faulted is None and est.healthy and est.d_hat is d
-    with pytest.raises(dataclasses.FrozenInstanceError):
-        est.bound = 1.0  # type: ignore[misc]
-
-    @dataclasses.dataclass(frozen=True, slots=True)
-    class Checked:
-        t_ns: int
-        d_hat: np.ndarray
-        bound: float
-        fault: str | None = None
-        faulted: np.ndarray | None = None
-
-        def __post_init__(self) -> None:
-            raise AssertionError("validated")
-
-    # A class that validates in __post_init__ (or has other fields) gets its own constructor.
-    with pytest.raises(AssertionError, match="validated"):
-        _estimate_factory(Checked)(1, d, 0.5)

@@ -4,8 +4,10 @@ Depends on :mod:`resdob.core` only. See docs/ESTIMATION.md.
 """
 
 from resdob.estimation.bound import BoundCoefficients, DisturbanceAssumptions, bound_coefficients, error_bound
+from resdob.estimation.config import ObserverConfig
 from resdob.estimation.margin import robust_disturbance_term, robust_margin
-from resdob.estimation.observer import DisturbanceObserver, ObserverConfig, ObserverStats
+from resdob.estimation.observer import DisturbanceObserver
+from resdob.estimation.stats import ObserverStats
 
 __all__ = [
     "BoundCoefficients",

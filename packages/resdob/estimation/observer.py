@@ -25,11 +25,9 @@ behaviour and the timestamp policy.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import Any, Literal
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -41,7 +39,6 @@ from resdob.core import (
     ResidualModel,
     TimeNs,
     ZeroResidual,
-    option,
     seconds_to_ns,
 )
 from resdob.estimation.bound import (
@@ -51,124 +48,14 @@ from resdob.estimation.bound import (
     channel_gains,
     channel_mask,
 )
+from resdob.estimation.config import BackwardsPolicy, ObserverConfig, RepeatPolicy
+from resdob.estimation.kernels import SingleKernel, batch_interval, new_estimate
+from resdob.estimation.stats import ObserverStats
 
 _F64 = np.dtype(np.float64)
-_TWO_PI = 2.0 * math.pi
 _COEF_CACHE_MAX = 256
 _MAX_LISTED = 16  # environments named in a fault message (all of them are in DisturbanceEstimate.faulted)
 _MAX_AT = 50.0  # beyond this e^{−aT} underflows to nothing useful (and K = a/(e^{aT} − 1) to 0)
-
-BackwardsPolicy = Literal["reset", "raise"]
-RepeatPolicy = Literal["hold", "raise"]
-
-
-@dataclass(frozen=True)
-class ObserverConfig:
-    """Settings of :class:`DisturbanceObserver` (everything but the model and the parts)."""
-
-    a: float = option(1.0, help="Predictor gain a (1/s) for every channel without its own gain.")
-    T: float = option(0.01, help="Estimation period T (s); may be shorter than the update period.")
-    channel_gains: tuple[float, ...] = option((), help="Per-channel gains a_j (1/s); empty = a everywhere.")
-    exact_channels: tuple[int, ...] = option((), help="State indices that carry no disturbance (d_hat = 0 there).")
-    on_backwards: BackwardsPolicy = option("reset", help="Timestamp going backwards: reset (and report) or raise.")
-    on_repeat: RepeatPolicy = option("hold", help="Repeated timestamp: hold the estimate (sample dropped) or raise.")
-    max_gap_s: float = option(1.0, help="A gap between updates longer than this (s) resets the observer.")
-
-    def __post_init__(self) -> None:
-        for name in ("a", "T", "max_gap_s"):
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, (int, float))
-                or not (math.isfinite(value) and value > 0)
-            ):
-                raise InvalidInputError(f"ObserverConfig: {name} must be a finite number > 0, got {value!r}")
-        if seconds_to_ns(self.T) < 1:
-            raise InvalidInputError(f"ObserverConfig: T={self.T} s is below 1 ns")
-        if any(not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0) for v in self.channel_gains):
-            raise InvalidInputError(f"ObserverConfig: channel_gains must be finite and > 0, got {self.channel_gains}")
-        if any(isinstance(i, bool) or not isinstance(i, int) or i < 0 for i in self.exact_channels):
-            raise InvalidInputError(
-                f"ObserverConfig: exact_channels must be state indices ≥ 0, got {self.exact_channels}"
-            )
-        if self.on_backwards not in ("reset", "raise"):
-            raise InvalidInputError(
-                f"ObserverConfig: on_backwards must be 'reset' or 'raise', got {self.on_backwards!r}"
-            )
-        if self.on_repeat not in ("hold", "raise"):
-            raise InvalidInputError(f"ObserverConfig: on_repeat must be 'hold' or 'raise', got {self.on_repeat!r}")
-
-    def gains_for(self, n: int) -> FloatArray:
-        """The per-channel gains for an ``n``-state model."""
-        return channel_gains(self.channel_gains if self.channel_gains else self.a, n, owner="ObserverConfig")
-
-    def mask_for(self, n: int) -> np.ndarray:
-        """The channel mask (True = estimated) for an ``n``-state model."""
-        if any(i >= n for i in self.exact_channels):
-            raise InvalidInputError(f"ObserverConfig: exact_channels {self.exact_channels} out of range for n={n}")
-        mask = np.ones(n, dtype=bool)
-        mask[list(self.exact_channels)] = False
-        return channel_mask(mask, n, owner="ObserverConfig")
-
-
-@dataclass(frozen=True)
-class ObserverStats:
-    """Counters of what the observer saw, for logs and diagnostics.
-
-    Attributes:
-        updates: Accepted updates (time moved forward).
-        instants: Estimation instants ``iT`` processed.
-        repeated: Updates with the same timestamp as the previous one (dropped).
-        backwards: Updates whose timestamp went backwards.
-        gaps: Updates after a gap longer than ``max_gap_s`` (observer restarted).
-        faults: Updates that reported a fault (any environment).
-        resets: Calls to :meth:`DisturbanceObserver.reset` plus internal restarts.
-    """
-
-    updates: int = 0
-    instants: int = 0
-    repeated: int = 0
-    backwards: int = 0
-    gaps: int = 0
-    faults: int = 0
-    resets: int = 0
-
-
-def _estimate_factory(cls: type[Any] = DisturbanceEstimate) -> Callable[[int, FloatArray, float | FloatArray], Any]:
-    """A healthy-estimate constructor for the hot path.
-
-    The frozen dataclass's ``__init__`` sets each field through ``object.__setattr__`` (~0.6 µs for
-    five fields, a sixth of a single update); writing the slots directly costs half that. Used only
-    while :class:`DisturbanceEstimate` is exactly the class this was written against — slotted, these
-    fields, ``fault``/``faulted`` defaulting to ``None``, no ``__post_init__`` — and the plain
-    constructor otherwise, so a change in core can only make it slower, never wrong.
-    """
-    fields = dataclasses.fields(cls)
-    names = tuple(f.name for f in fields)
-    plain = cls  # positional (t_ns, d_hat, bound)
-    if (
-        names != ("t_ns", "d_hat", "bound", "fault", "faulted")
-        or set(getattr(cls, "__slots__", ())) != set(names)
-        or any(f.default is not None for f in fields[3:])
-        or hasattr(cls, "__post_init__")
-    ):
-        return plain
-    set_t, set_d, set_b, set_f, set_m = (cls.__dict__[k].__set__ for k in names)
-    new = object.__new__
-
-    def make(t: int, d_hat: FloatArray, bound: float | FloatArray) -> Any:
-        est = new(cls)
-        set_t(est, t)
-        set_d(est, d_hat)
-        set_b(est, bound)
-        set_f(est, None)
-        set_m(est, None)
-        return est
-
-    return make
-
-
-_new_estimate: Callable[[int, FloatArray, float | FloatArray], DisturbanceEstimate] = _estimate_factory()
 
 
 def _as_time(t_ns: Any) -> int:
@@ -183,9 +70,10 @@ class DisturbanceObserver:
     """The paper's DOB with a residual prior, for one robot ``(n,)`` or a batch ``(N, n)``.
 
     One :meth:`update` runs both shapes: only the kernel that forms the
-    interval's ``d̄`` is shape-specific (one matvec over a slot buffer for one
-    robot, row-wise numpy for a batch), plus a shortcut for one robot at a
-    steady fixed rate; the instant logic, fault handling and bound are shared
+    interval's ``d̄`` is shape-specific (:class:`~resdob.estimation.kernels.SingleKernel`,
+    one matvec over a slot buffer, for one robot;
+    :func:`~resdob.estimation.kernels.batch_interval` for a batch), plus a
+    shortcut for one robot at a steady fixed rate; the instant logic, fault handling and bound are shared
     (see docs/ESTIMATION.md §1). All environments of a batch share one clock.
     :meth:`reset` decides single vs batch from the shape of ``x``.
 
@@ -215,7 +103,6 @@ class DisturbanceObserver:
         "_N",
         "_T_ns",
         "_T_s",
-        "_Z",
         "_a",
         "_all_valid",
         "_ang",
@@ -233,6 +120,7 @@ class DisturbanceObserver:
         "_gamma_cache",
         "_hK",
         "_half",
+        "_kernel",
         "_m",
         "_mask",
         "_max_gap_ns",
@@ -257,15 +145,11 @@ class DisturbanceObserver:
         "_residual",
         "_right",
         "_single",
-        "_slot",
-        "_slot_views",
         "_steady_bound",
         "_t",
         "_ushape",
         "_valid",
-        "_w",
         "_w0",
-        "_w_dt",
         "_x",
         "_xshape",
         "_xt",
@@ -349,11 +233,8 @@ class DisturbanceObserver:
         self._N = 1
         self._xshape: tuple[int, ...] = (n,)
         self._ushape: tuple[int, ...] = (m,)
-        self._Z: tuple[FloatArray, FloatArray] = (np.zeros(0), np.zeros(0))
-        self._w: tuple[FloatArray, FloatArray] = (np.zeros(0), np.zeros(0))
-        self._slot = 0
-        self._w_dt = 0  # the step length w₀ was written for
-        self._slot_views: tuple[tuple[FloatArray, FloatArray], ...] = ()
+        # One robot's interval ends (rebuilt by _restart from the first state).
+        self._kernel = SingleKernel(np.zeros(n), np.zeros(n), np.zeros((n, m)), self._ang)
         self._r: FloatArray = np.zeros(n)
         # x̃ and d̂; None = implicit (x̃ from d̂ after a fused step, d̂ from r after a fused single step).
         self._xt: FloatArray | None = np.zeros(n)
@@ -509,22 +390,9 @@ class DisturbanceObserver:
                 f"DisturbanceObserver: model/residual returned f {np.shape(F)}, g {np.shape(G)} for x {arr.shape}"
             )
         if self._single:
-            # One robot keeps F and G of both interval ends in one (3 + 2m, n) buffer, rows
-            # [Δx, F_A, F_B, G_A[:, 0], G_B[:, 0], …, G_A[:, m−1], G_B[:, m−1]]: the ends alternate
-            # between slots A and B, and with w = [−2/h, 1, 1, u₀, u₀, …, u_{m−1}, u_{m−1}]
-            # r = w·Z = −2Δx/h + F₀ + F₁ + (G₀ + G₁)u is one matvec (d̄ = −r/2).
-            Z = np.zeros((3 + 2 * m, self._n))
-            w = np.ones(3 + 2 * m)
-            self._slot_views = ((Z[1], Z[3::2].T), (Z[2], Z[4::2].T))
-            self._slot = 0
-            # Views written in place on every update: Δx, and u twice over (a (2, m) view of w).
-            self._Z, self._w = (Z, Z[0]), (w, w[3:].reshape(m, 2).T)
-            self._w_dt = 0
-            F0, G0 = self._slot_views[0]
-            F0[...] = F
-            G0[...] = G
-            F, G = F0, G0
-        # (For one robot _F0/_G0 are only these initial views: its ends live in the slot buffer.)
+            # One robot's ends live in the kernel's buffer; it keeps arr as its state.
+            self._kernel = SingleKernel(arr, F, G, self._ang)
+        # (For one robot _F0/_G0 are only the first end: later ends live in the kernel.)
         self._x, self._F0, self._G0 = arr, F, G
         self._xt = np.zeros(arr.shape)
         self._dhat = np.zeros(arr.shape)
@@ -643,33 +511,16 @@ class DisturbanceObserver:
         # The interval's disturbance seen through the model, d̄ = Δx/h − ½(F(x₀,u) + F(x₁,u)), via a
         # shape-specific kernel; everything after it is shared.
         if single:
-            # r = −2Δx/h + F₀ + F₁ + (G₀ + G₁)u = −2·d̄ as one matvec over the slot buffer (see _restart);
-            # storing x, F₁, G₁ into their slots is the defensive copy.
-            (Z, dx), (w, wu) = self._Z, self._w
-            xs = self._x
-            np.subtract(x, xs, out=dx)
-            for i in self._ang:
-                v = float(dx[i])
-                if v > math.pi or v < -math.pi:
-                    dx[i] = v - _TWO_PI * math.floor(v / _TWO_PI + 0.5)
-            xs[...] = x
-            slot = self._slot ^ 1
-            Fn, Gn = self._slot_views[slot]
-            Fn[...] = F1
-            Gn[...] = G1
-            if dt != self._w_dt:  # w₀ = −2/h, rewritten only when the step length changes
-                w[0] = -2e9 / dt
-                self._w_dt = dt
-            wu[...] = u
-            r = w.dot(Z)
+            # r = −2Δx/h + F₀ + F₁ + (G₀ + G₁)u = −2·d̄ (the kernel copies x, F₁, G₁ into its buffer).
+            kernel = self._kernel
+            r = kernel.step(x, F1, G1, u, dt)
             T = self._T_ns
             if dt == T and t == self._next and bad_in is None and self._all_valid and not self._any_pending:
                 # Steady fixed rate (T = update period, on the grid, converged, no fault pending): one
                 # dead-beat instant at t, so k = 0, τ = t, w₀ = tp and the lag is 2T — the general
                 # branch below with its constants folded in (same arithmetic, same result).
-                dhat = r * self._neg_hK
-                if math.isfinite(sum(dhat.tolist())):
-                    self._slot = slot
+                steady = r * self._neg_hK
+                if math.isfinite(sum(steady.tolist())):
                     self._r = r
                     self._dhat = self._xt = None
                     self._t = self._right = t
@@ -678,14 +529,11 @@ class DisturbanceObserver:
                     self._est_lag = dt + dt
                     self._n_updates += 1
                     self._n_instants += 1
-                    est = self._est = _new_estimate(t, dhat, self._steady_bound)
+                    est = self._est = new_estimate(t, steady, self._steady_bound)
                     return est
         else:
             coef = self._coef.get(dt) or self._ep(dt)
-            Fs = _batch_drift(self._F0, F1, self._G0, G1, u)
-            dx = x - self._x
-            if self._ang:
-                self._wrap(dx)
+            dx, Fs = batch_interval(self._x, x, self._F0, F1, self._G0, G1, u, self._ang)
         # Advance x̃ through the estimation instants iT in (tp, t].
         nxt = self._next
         T = self._T_ns
@@ -699,6 +547,7 @@ class DisturbanceObserver:
             # d̂ = e^{−aT}·d̄ in fused form; x̃ is left implicit (None) and recovered from d̂ if needed.
             fused = not s and tau - T >= tp
         lazy = False
+        dhat: FloatArray | None
         if fused:
             if single:
                 dhat = r * self._neg_hK
@@ -745,7 +594,8 @@ class DisturbanceObserver:
         # A NaN anywhere reaches x̃ and d̂ alike (0·NaN is NaN in exact channels): one check suffices.
         # (Python's sum over a list for one robot; np.add.reduce for a batch, not a BLAS dot: a
         # multi-threaded BLAS stalls on a busy machine. A finite sum that overflows is re-checked below.)
-        chk: FloatArray = xt if xt is not None else dhat
+        chk = xt if xt is not None else dhat
+        assert chk is not None  # every branch above sets x̃ or d̂
         if bad_in is not None or not math.isfinite(sum(chk.tolist()) if single else np.add.reduce(chk, None)):
             bad = self._fault_rows(xt, dhat, bad_in)
         if bad is not None:
@@ -760,18 +610,14 @@ class DisturbanceObserver:
                 self._dhat = self._zeroed(self._d_hat(), bad)
             lazy = False
             if single:
-                xs[...] = 0.0
-                Fn[...] = 0.0
-                Gn[...] = 0.0
+                kernel.clear_latest()
             else:
                 x, F1, G1 = (self._zeroed(v, bad) for v in (x, F1, G1))
         elif not single:
             x = x.copy()
         # Commit.
         self._n_updates += 1
-        if single:
-            self._slot = slot  # (_F0, _G0 are the batch kernel's; one robot's live in the slot buffer)
-        else:
+        if not single:  # (one robot's ends are already in its kernel)
             self._x, self._F0, self._G0 = x, F1, G1
         self._xt, self._t = xt, t
         if dhat is not None:
@@ -804,8 +650,9 @@ class DisturbanceObserver:
             bound = self.bound_for_lag(lag) if cached is None else cached
         else:
             bound = self._bound_out(lag)
-        pub = self._dhat
-        est = _new_estimate(t, dhat if pub is None else pub.copy(), bound)
+        pub = dhat if self._dhat is None else self._dhat.copy()
+        assert pub is not None  # d̂ is implicit (None) only after a step that published its own
+        est = new_estimate(t, pub, bound)
         self._est = est
         if bad is not None:
             return self._report_fault(bad)
@@ -857,18 +704,6 @@ class DisturbanceObserver:
         if xt is None:
             xt = self._xt = self._d_hat() * self._xt_of_dhat
         return xt
-
-    def _wrap(self, dx: FloatArray) -> None:
-        """Wrap the angle entries of a state difference to [−π, π] in place."""
-        if self._single:
-            for i in self._ang:
-                v = float(dx[i])
-                if v > math.pi or v < -math.pi:
-                    dx[i] = v - _TWO_PI * math.floor(v / _TWO_PI + 0.5)
-        else:
-            for i in self._ang:
-                col = dx[:, i]
-                col -= _TWO_PI * np.rint(col / _TWO_PI)
 
     def _as_input(self, v: Any, shape: tuple[int, ...], what: str) -> FloatArray:
         try:
@@ -971,16 +806,3 @@ class DisturbanceObserver:
         est = DisturbanceEstimate(t, self._est.d_hat, self._est.bound, fault=reason, faulted=faulted)
         self._est = est
         return est
-
-
-def _batch_drift(F0: FloatArray, F1: FloatArray, G0: FloatArray, G1: FloatArray, u: FloatArray) -> FloatArray:
-    """``F₀ + F₁ + (G₀ + G₁)·u`` per environment, for ``(N, n)`` drifts and ``(N, n, m)`` input matrices.
-
-    Column by column (``m`` products with ``u[:, j]``): for small ``n, m`` this beats a batched
-    ``matmul`` or ``einsum`` several times, and matches ``u`` tiled to ``(N, n·m)`` at less memory.
-    """
-    G = G0 + G1
-    Fs = F0 + F1
-    for j in range(G.shape[2]):
-        Fs += G[:, :, j] * u[:, j : j + 1]
-    return Fs
