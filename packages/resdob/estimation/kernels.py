@@ -139,7 +139,7 @@ def estimate_factory(cls: type[Any] = DisturbanceEstimate) -> Callable[[int, Flo
 
     The frozen dataclass's ``__init__`` sets each field through
     ``object.__setattr__``; writing the slots directly is measurably cheaper on
-    the single-robot update (docs/ESTIMATION.md, "What one update costs"). Used
+    the single-robot update (``resdob perf --suite estimation`` holds the figures). Used
     only while the class is exactly the one this was written against — slotted,
     these fields, ``fault``/``faulted`` defaulting to ``None``, no
     ``__post_init__`` — and the plain constructor otherwise, so a change in
