@@ -158,7 +158,7 @@ def test_float_solver_equals_vectorised_solver_and_osqp(seed: int, k: int, scale
 def test_fast_path_is_taken_and_hands_hard_steps_to_the_reference() -> None:
     """Ordinary steps never touch the packed reference path; NaN and infeasible ones do."""
     flt = CBFFilter(PointNominal(), robot_radius=R, config=method_preset("dob-cbf"))
-    assert flt._fast
+    assert flt._fused is not None
     calls = []
     core = flt._core
 
@@ -186,11 +186,11 @@ def test_fast_path_is_taken_and_hands_hard_steps_to_the_reference() -> None:
 
 @pytest.mark.parametrize("method", ["cbf", "res-dob-cbf"])
 def test_osqp_and_relative_degree_three_never_take_the_fast_path(method: str) -> None:
-    assert not CBFFilter(PointNominal(), robot_radius=R, solver="osqp", config=method_preset("cbf"))._fast
-    assert not CBFFilter(TripleIntegrator(), robot_radius=R, config=method_preset("cbf"))._fast
-    assert not CBFFilter(PointNominal(), robot_radius=R, config=method_preset("cbf", fast_path=False))._fast
+    assert CBFFilter(PointNominal(), robot_radius=R, solver="osqp", config=method_preset("cbf"))._fused is None
+    assert CBFFilter(TripleIntegrator(), robot_radius=R, config=method_preset("cbf"))._fused is None
+    assert CBFFilter(PointNominal(), robot_radius=R, config=method_preset("cbf", fast_path=False))._fused is None
     fast, _ = _pair("point", method)
-    assert fast._fast and fast.solver == "exact"
+    assert fast._fused is not None and fast.solver == "exact"
 
 
 @dataclass(frozen=True)

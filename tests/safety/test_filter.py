@@ -288,12 +288,12 @@ def test_osqp_is_set_up_once_and_warm_started() -> None:
     flt = _make(MODELS["point"], "cbf", "osqp")
     x, ctx = _approach()
     flt.filter(x, np.array([1.0, 0.0]), ctx)
-    qp = flt._osqp[0]
+    qp = flt._osqp.problems[0]
     iters = []
     for k in range(5):
         res = flt.filter(x + 0.001 * k, np.array([1.0, 0.0]), ctx)
         iters.append(res.iterations)
-        assert flt._osqp[0] is qp
+        assert flt._osqp.problems[0] is qp
     assert all(i > 0 for i in iters)
     assert qp._solver.settings.warm_starting
 

@@ -9,12 +9,12 @@
   (:func:`detect_relative_degree`, :func:`analytic_rows`, :class:`SymbolicHOCBF`),
   public so the verifier can reuse them.
 * The QP: :func:`solve_exact` (closed-form/enumeration, 1–2 controls, vectorised),
-  :func:`solve_exact_2d` (the same for one environment in plain floats) and
-  :class:`OsqpQP` (warm-started OSQP).
-* The fused single-environment path (:mod:`resdob.safety.fast`): :func:`fused_rows`,
-  :func:`spec_barriers`.
+  :func:`solve_exact_2d` (the same for one environment in plain floats),
+  :class:`OsqpQP` (warm-started OSQP) and :class:`OsqpBatch` (one per environment).
+* The fused single-environment path: :class:`FusedStep` (the whole step), over the
+  float kernels of :mod:`resdob.safety.fast` (:func:`fused_rows`, :func:`spec_barriers`).
 
-See docs/SAFETY.md for the derivation and the measured speed.
+See docs/SAFETY.md for the derivation; ``resdob perf --suite safety`` measures the speed.
 """
 
 from resdob.safety.barriers import (
@@ -27,15 +27,10 @@ from resdob.safety.barriers import (
     pack_specs,
     spec_kinds,
 )
+from resdob.safety.config import FilterConfig
 from resdob.safety.fast import fused_rows, solve_exact_2d, spec_barriers
-from resdob.safety.filter import (
-    METHODS,
-    BatchFilterResult,
-    CBFFilter,
-    ConstraintSet,
-    FilterConfig,
-    method_preset,
-)
+from resdob.safety.filter import CBFFilter
+from resdob.safety.fused import FusedStep
 from resdob.safety.hocbf import (
     OutputTerms,
     Rows,
@@ -45,7 +40,9 @@ from resdob.safety.hocbf import (
     expand_alphas,
     output_terms,
 )
-from resdob.safety.qp import ExactSolution, OsqpQP, normalise_rows, solve_exact
+from resdob.safety.presets import METHODS, method_preset
+from resdob.safety.qp import ExactSolution, OsqpBatch, OsqpQP, normalise_rows, solve_exact
+from resdob.safety.results import BatchFilterResult, ConstraintSet
 
 __all__ = [
     "METHODS",
@@ -55,6 +52,8 @@ __all__ = [
     "ConstraintSet",
     "ExactSolution",
     "FilterConfig",
+    "FusedStep",
+    "OsqpBatch",
     "OsqpQP",
     "OutputTerms",
     "Rows",

@@ -34,6 +34,7 @@ need a later stage pay for it.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,7 +42,7 @@ import scipy.sparse as sp
 
 from resdob.core import FloatArray, InvalidInputError
 
-__all__ = ["ExactSolution", "OsqpQP", "normalise_rows", "solve_exact"]
+__all__ = ["ExactSolution", "OsqpBatch", "OsqpQP", "normalise_rows", "solve_exact"]
 
 _ROW_EPS = 1e-12
 _DET_EPS = 1e-12
@@ -467,3 +468,83 @@ class OsqpQP:
         if z.shape != (m + 1,):
             return np.full(m, np.nan), np.nan, status, iters
         return z[:m].copy(), float(z[m]), status, iters
+
+
+class OsqpBatch:
+    """The OSQP solve path over ``N`` environments: one warm-started :class:`OsqpQP` each.
+
+    Where OSQP fails (iteration limit, numerical trouble) the exact solver
+    answers for 1–2 controls, and the backup action (infeasible) otherwise.
+
+    Args:
+        weights: Diagonal of ``P``.
+        lower: Control box, lower ends.
+        upper: Control box, upper ends.
+        backup: Backup action (inside the box).
+        slack_weight: Linear slack weight ``ρ``.
+        eps: OSQP ``eps_abs = eps_rel``.
+        max_iter: OSQP iteration limit per solve.
+        polish: OSQP solution polishing.
+        exact_tol: Feasibility tolerance: a slack above ``1000·exact_tol`` is infeasible.
+    """
+
+    def __init__(
+        self,
+        weights: FloatArray,
+        lower: FloatArray,
+        upper: FloatArray,
+        backup: FloatArray,
+        *,
+        slack_weight: float,
+        eps: float,
+        max_iter: int,
+        polish: bool,
+        exact_tol: float,
+    ) -> None:
+        self._weights, self._lo, self._hi, self._backup = weights, lower, upper, backup
+        self._slack_weight, self._eps, self._max_iter, self._polish = slack_weight, eps, max_iter, polish
+        self._exact_tol = exact_tol
+        self.problems: dict[int, OsqpQP] = {}
+        """The problem of each environment index, kept for warm starts."""
+
+    def solve(
+        self, u0: FloatArray, an: FloatArray, bn: FloatArray, const: FloatArray
+    ) -> tuple[FloatArray, np.ndarray, np.ndarray]:
+        """``(u (N, m), feasible (N,), iterations (N,))`` for normalised rows ``an (N, K, m)``, ``bn (N, K)``.
+
+        ``const > 0`` marks an environment with a violated row the input cannot
+        change (see :func:`normalise_rows`): never feasible.
+        """
+        n_env, k, m = an.shape
+        u = np.empty((n_env, m))
+        feasible = np.zeros(n_env, dtype=bool)
+        iters = np.zeros(n_env, dtype=np.int64)
+        for e in range(n_env):
+            qp = self.problems.get(e)
+            if qp is None or qp.capacity < k:
+                qp = OsqpQP(
+                    self._weights,
+                    self._lo,
+                    self._hi,
+                    capacity=max(k, 16),
+                    slack_weight=self._slack_weight,
+                    eps_abs=self._eps,
+                    eps_rel=self._eps,
+                    max_iter=self._max_iter,
+                    polish=self._polish,
+                )
+                self.problems[e] = qp
+            ue, s, status, it = qp.solve(u0[e], an[e], bn[e])
+            iters[e] = it
+            if status.startswith("solved") and np.isfinite(ue).all() and math.isfinite(s):
+                u[e] = np.clip(ue, self._lo, self._hi)
+                feasible[e] = s <= 1e3 * self._exact_tol and const[e] <= 0
+            elif m <= 2:
+                # OSQP failed (iteration limit, numerical trouble): the exact answer is the fallback.
+                sol = solve_exact(u0[e : e + 1], an[e : e + 1], bn[e : e + 1], self._weights, self._lo, self._hi)
+                u[e] = sol.u[0]
+                feasible[e] = bool(sol.feasible[0]) and const[e] <= 0
+            else:
+                u[e] = self._backup
+                feasible[e] = False
+        return u, feasible, iters
