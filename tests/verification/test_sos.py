@@ -187,7 +187,7 @@ def test_moving_circle_in_any_direction_with_position_dhat_is_certified() -> Non
     assert res.samples_checked > 200 and res.samples_violated == 0
     assert any("w = d̂_p − v_O" in a for a in res.assumptions)
     # the re-check draws obstacle velocities in every direction and position-row estimates
-    from resdob.verification.sos import _reduce
+    from resdob.verification.reduction import reduce_scenario as _reduce
 
     vals = _reduce(sc).sample(np.random.default_rng(0), 300)
     speed = np.hypot(vals["vox"], vals["voy"])
@@ -225,7 +225,8 @@ def test_wall_position_dhat_only_its_normal_row_is_an_indeterminate() -> None:
 
 def test_polynomial_rewrites_are_exact() -> None:
     from resdob.verification.polynomial import var_poly
-    from resdob.verification.sos import _lift, _sign_part, _times_inverse_power
+    from resdob.verification.reduction import _lift, _times_inverse_power
+    from resdob.verification.sos import _sign_part
 
     a, b, r, mu, ab = (sym.Variable(n) for n in ("a", "b", "r", "mu", "ab"))
     A, B, R = var_poly(a), var_poly(b), var_poly(r)
