@@ -67,7 +67,7 @@ def _generic(fn: Callable[[Any, AnyArray], AnyArray]) -> Callable[[Any, AnyArray
     """Validate ``x`` (shape, finiteness) and run ``fn`` on it.
 
     A single finite float64 state takes the model's ``_fast_<name>`` method
-    when it has one (plain ``math``, a few µs less per call: the filter calls
+    when it has one (plain ``math``, cheaper per call: the filter calls
     these every step); the conformance checks compare it with the generic path
     (batch == single, AutoDiff/symbolic == float). On object arrays numpy's
     floating-point flags are silenced: Drake symbolic arithmetic raises the
@@ -79,7 +79,7 @@ def _generic(fn: Callable[[Any, AnyArray], AnyArray]) -> Callable[[Any, AnyArray
     def wrapper(self: Any, x: AnyArray) -> AnyArray:
         if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (STATE_DIM,):
             fast = getattr(self, fast_name, None)
-            # finiteness of six floats: a Python sum is ~4x cheaper than np.isfinite().all(); a
+            # finiteness of six floats: a Python sum is cheaper than np.isfinite().all(); a
             # sum that overflows on a finite state only sends it down the (validating) generic path
             if fast is not None and math.isfinite(sum(x.tolist())):
                 return fast(x)

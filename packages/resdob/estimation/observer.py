@@ -410,7 +410,7 @@ class DisturbanceObserver:
         self._est = DisturbanceEstimate(t_ns=t, d_hat=np.zeros(arr.shape), bound=self._bound_out(0))
 
     def _shape_constants(self, shape: tuple[int, ...]) -> None:
-        """Tile the per-channel constants to ``shape``: a same-shape product is ~3× faster than a
+        """Tile the per-channel constants to ``shape``: a same-shape product is faster than a
         broadcast one for ``(N, n)`` arrays with small ``n``."""
         if self._neg_K.shape == shape:
             return

@@ -290,7 +290,7 @@ def barrier_terms(y: FloatArray, specs: SpecBatch, robot_radius: float) -> Barri
     c = d[:, :kc]
     ex = yx - c[..., 0]
     ey = yy - c[..., 1]
-    dist = np.sqrt(ex * ex + ey * ey)  # 3× faster than hypot; overflows only beyond 1e154 m
+    dist = np.sqrt(ex * ex + ey * ey)  # cheaper than hypot; overflows only beyond 1e154 m
     ic = inv[:, :kc]
     np.divide(1.0, np.maximum(dist, _DIST_EPS), out=ic)
     np.subtract(dist, c[..., 4] + robot_radius, out=h[:, :kc])

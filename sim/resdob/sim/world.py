@@ -146,7 +146,7 @@ class DrakeWorld:
         plant.set_discrete_contact_approximation(_SOLVERS[solver])
         plant.set_stiction_tolerance(_STICTION_TOLERANCE)
         # A plain periodic discrete update (no sampled output ports) lets us take one step with
-        # EvalUniquePeriodicDiscreteUpdate, about 20 % cheaper than going through a Simulator.
+        # EvalUniquePeriodicDiscreteUpdate, cheaper than going through a Simulator.
         plant.SetUseSampledOutputPorts(False)
         plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
         props = _props()
