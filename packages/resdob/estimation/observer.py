@@ -206,7 +206,7 @@ class DisturbanceObserver:
         self._eK = self._neg_K * self._neg_phi_T
         # Fixed-rate fast path: d̂ straight from Δx and F, x̃ recovered from d̂ only when needed.
         self._hK = self._neg_K * (0.5 * self._neg_phi_T)
-        # Single robot: d̂ = −hK·r with r = −2Δx/h + F₀ + F₁ + (G₀ + G₁)u, one matvec (see _restart).
+        # Single robot: d̂ = −hK·r with r = −2Δx/h + F₀ + F₁ + (G₀ + G₁)u, one matvec (see SingleKernel).
         self._neg_hK = -self._hK
         self._xt_of_dhat = np.where(self._mask, 1.0 / np.where(self._mask, self._neg_K, 1.0), 0.0)
         # Per-channel constants as (n,); a batch gets them tiled to (N, n) (see _shape_constants).
