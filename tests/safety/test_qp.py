@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from resdob.safety import OsqpQP, normalise_rows, solve_exact
+from resdob.safety import OsqpBatch, OsqpQP, normalise_rows, solve_exact
 
 LO = np.array([-1.0, -2.0])
 HI = np.array([1.0, 2.0])
@@ -151,3 +151,38 @@ def test_batch_equals_row_by_row() -> None:
         one = solve_exact(u0[i : i + 1], an[i : i + 1], bn[i : i + 1], w, LO, HI)
         np.testing.assert_array_equal(one.u[0], batch.u[i])
         assert one.slack[0] == batch.slack[i]
+
+
+def _batch(m: int, max_iter: int) -> OsqpBatch:
+    return OsqpBatch(
+        np.ones(m),
+        -np.ones(m),
+        np.ones(m),
+        np.zeros(m),
+        slack_weight=100.0,
+        eps=1e-9,
+        max_iter=max_iter,
+        polish=True,
+        exact_tol=1e-9,
+    )
+
+
+def test_osqp_batch_solves_each_environment_and_falls_back_when_osqp_fails() -> None:
+    # Two environments, two controls: the nominal action violates u₀ + u₁ ≥ 1 in the first only.
+    a = np.array([[[1.0, 1.0]], [[1.0, 0.0]]])
+    b = np.array([[1.0], [-0.5]])
+    an, bn, const = normalise_rows(a, b, np.ones(2))
+    u0 = np.array([[0.0, 0.0], [0.3, -0.2]])
+    ref = solve_exact(u0, an, bn, np.ones(2), -np.ones(2), np.ones(2))
+    for max_iter in (50000, 1):  # 1 iteration: OSQP stops early and the exact answer stands in
+        u, feasible, iters = _batch(2, max_iter).solve(u0, an, bn, const)
+        np.testing.assert_allclose(u, ref.u, atol=1e-6)
+        assert feasible.tolist() == [True, True] and (iters >= 1).all()
+    # Three controls have no exact solver: a failed OSQP solve gives the backup action, infeasible.
+    a3 = np.array([[[1.0, 1.0, 1.0]]])
+    an3, bn3, const3 = normalise_rows(a3, np.array([[1.5]]), np.ones(3))
+    u, feasible, _ = _batch(3, 1).solve(np.zeros((1, 3)), an3, bn3, const3)
+    assert u.tolist() == [[0.0, 0.0, 0.0]] and not feasible[0]
+    u, feasible, _ = _batch(3, 50000).solve(np.zeros((1, 3)), an3, bn3, const3)
+    np.testing.assert_allclose(u, [[0.5, 0.5, 0.5]], atol=1e-6)
+    assert feasible[0]
