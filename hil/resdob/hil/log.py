@@ -15,7 +15,6 @@ exactly how far it got.
 from __future__ import annotations
 
 import json
-import math
 import threading
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -26,7 +25,7 @@ from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from resdob.core import ResdobError, TimeNs
+from resdob.core import ResdobError, TimeNs, json_dumps, json_float
 from resdob.firmware_bridge import CanFrame
 
 PROFILE: Final = "resdob-hil"
@@ -138,28 +137,9 @@ SCHEMAS: Final[dict[str, tuple[str, dict[str, Any]]]] = {
 SCHEMAS["/can/tx"] = SCHEMAS["/can/rx"]
 
 
-def _clean(obj: Any) -> Any:
-    """JSON-safe copy: numpy → lists, non-finite floats → strings."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else ("nan" if math.isnan(obj) else ("inf" if obj > 0 else "-inf"))
-    if isinstance(obj, bool | int | str) or obj is None:
-        return obj
-    if isinstance(obj, Mapping):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if hasattr(obj, "tolist"):
-        return _clean(obj.tolist())
-    return str(obj)
-
-
 def as_float(value: Any) -> float:
-    """Inverse of the non-finite encoding: ``"inf"`` → ``inf`` etc."""
-    if isinstance(value, str):
-        return float(value)
-    if value is None:
-        return math.nan
-    return float(value)
+    """Inverse of the non-finite encoding (:func:`resdob.core.json_float`): ``"inf"`` → ``inf`` etc."""
+    return json_float(value)
 
 
 class McapRecorder:
@@ -191,7 +171,7 @@ class McapRecorder:
         for topic, (name, schema) in SCHEMAS.items():
             sid = self._writer.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
             self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
-        meta = {k: json.dumps(_clean(v)) for k, v in (metadata or {}).items()}
+        meta = {k: json_dumps(v) for k, v in (metadata or {}).items()}
         self._writer.add_metadata(METADATA_NAME, meta)
         self._writer.flush()
         self._flush_interval = int(flush_interval_ns)
@@ -204,7 +184,7 @@ class McapRecorder:
         """Log ``obj`` (a JSON-able mapping) on ``topic`` at log time ``t_ns``."""
         if topic not in self._channels:
             raise ResdobError(f"McapRecorder: unknown topic {topic!r}")
-        payload = json.dumps(_clean({"t_ns": int(t_ns), **obj}), separators=(",", ":")).encode()
+        payload = json_dumps({"t_ns": int(t_ns), **obj}, separators=(",", ":")).encode()
         with self._lock:
             if self._closed:
                 return

@@ -12,15 +12,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
-import math
 import sys
 from collections.abc import Sequence
-from typing import Any
 
-import numpy as np
-
-from resdob.core import ResdobError
+from resdob.core import ResdobError, json_dumps
 
 
 def _version() -> str:
@@ -33,20 +28,6 @@ def _version() -> str:
 
 
 COMMANDS = ("train", "eval", "bench", "perf", "hil", "verify")
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None if math.isnan(obj) else ("inf" if obj > 0 else "-inf")
-    return obj
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -83,7 +64,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary["exit_code"] = code
     if args.json:
         sys.stdout.flush()
-        print(json.dumps(_jsonable(summary), sort_keys=True))
+        print(json_dumps(summary, sort_keys=True))
     return code
 
 

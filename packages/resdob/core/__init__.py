@@ -19,9 +19,15 @@ from resdob.core.estimation import (
     TransitionBatch,
     ZeroResidual,
 )
+from resdob.core.jsonenc import dumps as json_dumps
+from resdob.core.jsonenc import json_float, to_jsonable
 from resdob.core.model import ControlAffineModel, ControlBounds, Plant, Policy, xdot
-from resdob.core.records import Clock, EnvStep, ManualClock, MonotonicClock
+from resdob.core.names import METHOD_NAMES, MethodName
+from resdob.core.records import Clock, EnvStep, ManualClock, MonotonicClock, SafetyStep
 from resdob.core.safety import (
+    AnyBatchSafetyFilter,
+    BatchFilterOutcome,
+    BatchSafetyFilter,
     Circle,
     FilterResult,
     HalfPlane,
@@ -45,8 +51,12 @@ from resdob.core.types import (
 )
 
 __all__ = [
+    "METHOD_NAMES",
     "NS_PER_S",
     "AnyArray",
+    "AnyBatchSafetyFilter",
+    "BatchFilterOutcome",
+    "BatchSafetyFilter",
     "BoolArray",
     "Circle",
     "Clock",
@@ -60,6 +70,7 @@ __all__ = [
     "HalfPlane",
     "InvalidInputError",
     "ManualClock",
+    "MethodName",
     "MonotonicClock",
     "MovingCircle",
     "Plant",
@@ -70,6 +81,7 @@ __all__ = [
     "SafetyContext",
     "SafetyFilter",
     "SafetySpec",
+    "SafetyStep",
     "TimeNs",
     "TransitionBatch",
     "ZeroResidual",
@@ -79,8 +91,11 @@ __all__ = [
     "config_from_dict",
     "config_to_dict",
     "is_finite",
+    "json_dumps",
+    "json_float",
     "ns_to_seconds",
     "option",
     "seconds_to_ns",
+    "to_jsonable",
     "xdot",
 ]

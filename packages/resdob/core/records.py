@@ -7,9 +7,13 @@ a :class:`Clock` so that replay and tests never depend on wall time.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
+import numpy as np
+
+from resdob.core.safety import SafetyContext
 from resdob.core.types import FloatArray, InvalidInputError, TimeNs
 
 
@@ -38,6 +42,66 @@ class EnvStep:
     cost: float
     terminated: bool = False
     truncated: bool = False
+
+
+_STATE, _CONTEXT, _DISTURBANCE, _COST = "state", "safety_context", "disturbance", "cost"
+
+
+@dataclass(frozen=True)
+class SafetyStep:
+    """What a simulated environment hands the safety stack after each reset and step.
+
+    Gymnasium's ``info`` is a string-keyed dict (the documented keys stay for
+    users of the envs); the training loop reads it only through
+    :meth:`from_info`, and the sims write it only through :meth:`to_info`, so the
+    keys are spelled here once and their types checked at the boundary.
+
+    Attributes:
+        state: True state ``x``, shape ``(n,)``.
+        context: The step's safety sets (world frame) and time.
+        cost: Safety cost of the step (≥ 0; 0 after a reset).
+        disturbance: The true lumped disturbance ``d`` in state-derivative units,
+            shape ``(n,)``, where the sim knows it (for the DOB-error metric); else ``None``.
+    """
+
+    state: FloatArray
+    context: SafetyContext = field(default_factory=SafetyContext)
+    cost: float = 0.0
+    disturbance: FloatArray | None = None
+
+    def to_info(self) -> dict[str, Any]:
+        """The record as ``info`` entries (``state``, ``safety_context``, ``disturbance``, ``cost``)."""
+        return {_COST: float(self.cost), _STATE: self.state, _DISTURBANCE: self.disturbance, _CONTEXT: self.context}
+
+    @classmethod
+    def from_info(cls, info: Mapping[str, Any]) -> SafetyStep:
+        """Read the record back from an env's ``info``.
+
+        A missing or wrongly shaped ``disturbance`` reads as ``None`` (that sim does
+        not know it); a missing context as no safety sets; a missing cost as 0.
+
+        Raises:
+            InvalidInputError: No ``state``, a state that is not one vector, or a
+                ``safety_context`` that is not a :class:`SafetyContext`.
+        """
+        if _STATE not in info:
+            raise InvalidInputError("env info has no 'state': not a resdob environment?")
+        x = np.asarray(info[_STATE], dtype=np.float64)
+        if x.ndim != 1:
+            raise InvalidInputError(f"env info: state must be one vector, got shape {x.shape}")
+        ctx = info.get(_CONTEXT)
+        if ctx is None:
+            ctx = SafetyContext()
+        elif not isinstance(ctx, SafetyContext):
+            raise InvalidInputError(f"env info: safety_context must be a SafetyContext, got {type(ctx).__name__}")
+        d = info.get(_DISTURBANCE)
+        d_arr = None if d is None else np.asarray(d, dtype=np.float64).reshape(-1)
+        return cls(
+            state=x,
+            context=ctx,
+            cost=float(info.get(_COST, 0.0)),
+            disturbance=d_arr if d_arr is not None and d_arr.shape == x.shape else None,
+        )
 
 
 @runtime_checkable

@@ -8,13 +8,14 @@ about barrier functions.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
 from resdob.core.estimation import DisturbanceEstimate
-from resdob.core.types import FloatArray, InvalidInputError, TimeNs
+from resdob.core.types import AnyArray, FloatArray, InvalidInputError, TimeNs
 
 
 def _finite_pair(owner: str, name: str, value: tuple[float, float]) -> None:
@@ -153,3 +154,74 @@ class SafetyFilter(Protocol):
         action with ``fallback`` set instead.
         """
         ...
+
+
+class BatchFilterOutcome(Protocol):
+    """What one :meth:`BatchSafetyFilter.filter_batch` call decided for ``N`` environments.
+
+    Read-only arrays with a leading environment axis, so a training loop counts
+    interventions and infeasible steps without a Python loop.
+    """
+
+    @property
+    def u(self) -> FloatArray:
+        """Safe actions ``(N, m)``, finite and inside the control bounds."""
+        ...
+
+    @property
+    def feasible(self) -> AnyArray:
+        """``(N,)`` booleans: every constraint held without slack."""
+        ...
+
+    @property
+    def barriers(self) -> FloatArray:
+        """``h_i(x)`` per environment and spec, ``(N, K)``."""
+        ...
+
+    @property
+    def fallback(self) -> AnyArray:
+        """``(N,)`` booleans: the backup action was returned."""
+        ...
+
+    @property
+    def intervention(self) -> FloatArray:
+        """``‖u − u_nominal‖₂`` per environment, ``(N,)``."""
+        ...
+
+    def result(self, i: int) -> FilterResult:
+        """Environment ``i`` as a :class:`FilterResult`."""
+        ...
+
+
+PackedSpecs = TypeVar("PackedSpecs", contravariant=True)
+"""The filter's own packed form of ``N`` spec sets (``resdob.safety.SpecBatch`` for ``CBFFilter``)."""
+
+
+@runtime_checkable
+class BatchSafetyFilter(SafetyFilter, Protocol[PackedSpecs]):
+    """A :class:`SafetyFilter` that also filters ``N`` environments in one call.
+
+    What the training loop and log replay call once per vector step. The specs
+    come either as one :class:`SafetyContext` per environment or, on the hot
+    path, already packed by the caller (packing once per episode instead of once
+    per step); the packed type is the filter's own, hence the type parameter.
+    """
+
+    def filter_batch(
+        self,
+        x: FloatArray,
+        u_nominal: FloatArray,
+        specs: PackedSpecs | Sequence[SafetyContext],
+        disturbance: DisturbanceEstimate | None = None,
+    ) -> BatchFilterOutcome:
+        """Safe actions for states ``(N, n)`` and nominal actions ``(N, m)``; the same
+        results as ``N`` calls of :meth:`filter`.
+
+        ``disturbance`` is the batched estimate (``d_hat (N, n)``, bound scalar or
+        ``(N,)``); ``None`` with contexts uses each context's own estimate.
+        """
+        ...
+
+
+AnyBatchSafetyFilter = BatchSafetyFilter[Any]
+"""A batch filter whose packed-spec type the caller does not use (it passes contexts)."""

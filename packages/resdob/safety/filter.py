@@ -47,6 +47,7 @@ from typing import Any, Literal
 import numpy as np
 
 from resdob.core import (
+    METHOD_NAMES,
     ControlAffineModel,
     DisturbanceEstimate,
     DisturbanceObserver,
@@ -84,7 +85,7 @@ _F64 = np.dtype(np.float64)
 _ALL = np.logical_and.reduce  # the ufunc itself: no Python-level wrapper on the hot path
 _ANY = np.logical_or.reduce
 
-METHODS = ("ppo-lag", "cbf", "dob-cbf", "res-cbf", "res-dob-cbf")
+METHODS = METHOD_NAMES
 """The paper's five methods, in its order."""
 
 SolverName = Literal["auto", "osqp", "exact"]

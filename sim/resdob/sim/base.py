@@ -22,6 +22,7 @@ from resdob.core import (
     InvalidInputError,
     SafetyContext,
     SafetySpec,
+    SafetyStep,
     seconds_to_ns,
 )
 from resdob.dynamics.disturbances import ModelError, Wind, lumped_disturbance
@@ -194,13 +195,14 @@ class ResdobEnv(gym.Env):
         raise NotImplementedError
 
     def _base_info(self, cost: float) -> dict[str, Any]:
-        return {
-            "cost": float(cost),
-            "state": self._state.copy(),
-            "disturbance": self._disturbance.copy(),
-            "safety_context": SafetyContext(specs=self._specs(), t_ns=self._t_ns),
-            "t_ns": int(self._t_ns),
-        }
+        """The safety stack's record (:class:`~resdob.core.SafetyStep`) as ``info`` entries, plus ``t_ns``."""
+        step = SafetyStep(
+            state=self._state.copy(),
+            context=SafetyContext(specs=self._specs(), t_ns=self._t_ns),
+            cost=float(cost),
+            disturbance=self._disturbance.copy(),
+        )
+        return {**step.to_info(), "t_ns": int(self._t_ns)}
 
     # -- filter overlay ------------------------------------------------------------------------------
     def mark_intervention(self, intervened: bool) -> None:

@@ -29,9 +29,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-from resdob.core import InvalidInputError, option
+from resdob.core import METHOD_NAMES, InvalidInputError, MethodName, option
 
-METHODS: tuple[str, ...] = ("ppo-lag", "cbf", "dob-cbf", "res-cbf", "res-dob-cbf")
+METHODS: tuple[MethodName, ...] = METHOD_NAMES
 ROBOTS: tuple[str, ...] = ("point", "car")
 TASKS: tuple[str, ...] = ("goal1", "goal2", "button1", "button2", "push1", "push2")
 SCALE_NAMES: tuple[str, ...] = ("smoke", "small", "full")
@@ -101,7 +101,7 @@ class Cell:
     kind: Literal["sim", "arena"]
     robot: str
     task: str
-    method: str
+    method: MethodName
     seed: int
     steps: int = 0
     num_envs: int = 1
@@ -161,7 +161,7 @@ class Scale:
     name: str = option("smoke", help="scale name")
     description: str = option("", help="what the scale covers")
     tasks: tuple[tuple[str, str], ...] = option((("point", "goal1"),), help="(robot, task) pairs")
-    methods: tuple[str, ...] = option(METHODS, help="methods")
+    methods: tuple[MethodName, ...] = option(METHODS, help="methods")
     seeds: tuple[int, ...] = option((0, 1), help="seeds of every Safety-Gym cell")
     steps: int = option(400, help="environment steps per Safety-Gym cell")
     num_envs: int = option(1, help="environments per cell")

@@ -38,6 +38,7 @@ from resdob.app.bench.cells import (
     write_json_atomic,
 )
 from resdob.app.bench.grid import METHODS, Cell, cost_limit_for
+from resdob.core import MethodName, json_float
 
 REPORT_DIR = "report"
 COLORS: dict[str, str] = {
@@ -107,8 +108,9 @@ def _epoch_steps(rows: Sequence[dict[str, float]]) -> list[float]:
     return out
 
 
-def _mean_std(vals: Sequence[float]) -> tuple[float, float]:
-    a = np.asarray([v for v in vals if v is not None and math.isfinite(v)], dtype=float)
+def _mean_std(vals: Sequence[Any]) -> tuple[float, float]:
+    nums = (json_float(v) for v in vals)  # read back from JSON: "inf"/"nan" strings, or null in older files
+    a = np.asarray([v for v in nums if math.isfinite(v)], dtype=float)
     if a.size == 0:
         return math.nan, math.nan
     return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
@@ -325,8 +327,15 @@ def _arena_report(rdir: Path, arena: dict[str, list[tuple[Cell, dict[str, Any], 
         paper = "n/a" if p is None else f"{p[i]:.{digits}f}{'s' if i == 0 else ''}"
         return f"{ours} (paper {paper})"
 
-    cols = [m for m in ("ppo-lag", "cbf", "res-cbf", "dob-cbf", "res-dob-cbf") if m in methods]
-    head = {"ppo-lag": "w/o CBF", "cbf": "CBF", "res-cbf": "RES-CBF", "dob-cbf": "DOB-CBF", "res-dob-cbf": "Ours"}
+    # the paper's column order (its F1/10 table), which is not its method order
+    head: dict[MethodName, str] = {
+        "ppo-lag": "w/o CBF",
+        "cbf": "CBF",
+        "res-cbf": "RES-CBF",
+        "dob-cbf": "DOB-CBF",
+        "res-dob-cbf": "Ours",
+    }
+    cols = [m for m in head if m in methods]
     lines = [
         "# F1/10 arena commute",
         "",

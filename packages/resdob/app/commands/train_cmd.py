@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
-from resdob.core import InvalidInputError, add_config_arguments, config_from_args
+from resdob.core import InvalidInputError, add_config_arguments, config_from_args, json_dumps
 
 HELP = "Train PPO-Lagrangian with a safety filter (ppo-lag, cbf, dob-cbf, res-cbf, res-dob-cbf)."
 DEFAULT_OUT = Path("runs/train")
@@ -126,7 +125,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     }
     if summary["wall_s"] > 0:
         summary["steps_per_s"] = result.steps_done / summary["wall_s"]
-    (out / tr.SUMMARY_FILE).write_text(json.dumps(_clean(summary), indent=2, sort_keys=True))
+    (out / tr.SUMMARY_FILE).write_text(json_dumps(summary, indent=2, sort_keys=True))
     fin = summary["final"]
     print(
         f"done: {result.steps_done} steps in {result.epochs_done} epochs; last epochs: return "
@@ -145,13 +144,3 @@ def _epochs_done(out: Path) -> int:
 
     path = out / tr.METRICS_FILE
     return len(tr.read_metrics(path)) if path.exists() else 0
-
-
-def _clean(obj: Any) -> Any:
-    import math
-
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
