@@ -20,6 +20,7 @@ SUBPACKAGES = {
     "resdob.estimation": "packages",
     "resdob.learning": "packages",
     "resdob.safety": "packages",
+    "resdob.methods": "packages",
     "resdob.app": "packages",
     "resdob.sim": "sim",
     "resdob.hil": "hil",
@@ -72,6 +73,8 @@ def test_stock_lint_imports_keeps_the_contract():
         "resdob.dynamics._probe:from resdob.estimation import *",
         "resdob.core._probe:import resdob.safety",
         "resdob.learning._probe:import resdob.sim",
+        "resdob.safety._probe:import resdob.methods",
+        "resdob.methods._probe:import resdob.hil",
     ],
 )
 def test_lint_imports_catches_a_wrong_import(probe, tmp_path):

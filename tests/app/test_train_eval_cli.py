@@ -7,7 +7,7 @@ import json
 import pytest
 
 from resdob.app.cli import main
-from resdob.app.methods import METHOD_NAMES
+from resdob.core import METHOD_NAMES
 from tests.learning.toy_env import one_thread
 
 TINY = [

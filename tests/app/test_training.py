@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import torch
 
-from resdob.app.methods import METHOD_NAMES, method_spec
 from resdob.app.training import (
     CHECKPOINT,
     CONFIG_FILE,
@@ -23,7 +22,8 @@ from resdob.app.training import (
     load_config,
     train,
 )
-from resdob.core import InvalidInputError
+from resdob.core import METHOD_NAMES, InvalidInputError
+from resdob.methods import method_spec
 from tests.learning.toy_env import one_thread, tiny_config, toy_env, toy_layer
 
 

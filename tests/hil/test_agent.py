@@ -39,7 +39,7 @@ def _drive(
     """The session's parts wired by hand, so the test can look at the agent afterwards."""
     clock = MonotonicClock() if realtime else ManualClock(0)
     task = CommuteTask()
-    method = build_method(MethodConfig(method="res-dob-cbf"), task)
+    method = build_method(MethodConfig(method="res-dob-cbf"), HarnessConfig().period_ns, task)
     agent, io = load_policy_checkpoint(ckpt)
     hcfg = HarnessConfig(train_every=train_every)
     pcfg = PolicyConfig(policy=f"checkpoint:{ckpt}", train=True, update_every=update_every)

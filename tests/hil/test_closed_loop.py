@@ -20,7 +20,7 @@ def _drive(channel: str, method: str, seconds: float, wind: float = 0.5) -> tupl
     host = CanBusTransport("virtual", channel, clock=clock)
     car = CanBusTransport("virtual", channel, clock=clock)
     task = CommuteTask()
-    parts = build_method(MethodConfig(method=method), task)
+    parts = build_method(MethodConfig(method=method), HarnessConfig().period_ns, task)
     harness = Harness(host, parts, clock, HarnessConfig(), task=task)
     emu = CarEmulator(car, build_plant(WorldConfig(wind_magnitude=wind)), clock, EmulatorConfig())
     clearance: list[float] = []
@@ -54,7 +54,7 @@ def test_without_a_filter_the_same_commute_is_unsafe(channel: str) -> None:
 
 
 def test_built_filter_conforms_to_the_core_contract() -> None:
-    parts = build_method(MethodConfig(method="res-dob-cbf"))
+    parts = build_method(MethodConfig(method="res-dob-cbf"), HarnessConfig().period_ns)
     assert parts.safety_filter is not None
     states = [np.array([-1.5, 0.0, -1.5, 1.0, 0.0, 0.0]), np.array([0.0, -1.3, 0.0, 1.2, 0.05, 0.3])]
     contexts = [

@@ -145,7 +145,7 @@ def test_harness_fed_from_the_mcap_transport_sends_the_same_frames(name: str) ->
     at the logged period times, make it send exactly the logged commands."""
     from resdob.core import ManualClock, config_from_dict
     from resdob.hil.harness import Harness
-    from resdob.hil.methods import MethodConfig, build_method
+    from resdob.hil.methods import build_method, method_config_from_dict
     from resdob.hil.task import CommuteTask
     from resdob.hil.transport import McapReplayTransport
 
@@ -154,8 +154,9 @@ def test_harness_fed_from_the_mcap_transport_sends_the_same_frames(name: str) ->
     tr = McapReplayTransport(path, clock=clock)
     log = tr.log
     task = CommuteTask()
-    method = build_method(config_from_dict(MethodConfig, log.meta("method_config")), task)
-    harness = Harness(tr, method, clock, config_from_dict(HarnessConfig, log.meta("harness_config")), task=task)
+    hcfg = config_from_dict(HarnessConfig, log.meta("harness_config"))
+    method = build_method(method_config_from_dict(log.meta("method_config"), hcfg.period_ns), hcfg.period_ns, task)
+    harness = Harness(tr, method, clock, hcfg, task=task)
     for m in log.messages("/hil/timing"):
         clock.set(m.log_time_ns)
         harness.step()

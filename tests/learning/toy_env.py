@@ -13,12 +13,13 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from resdob.app.methods import MethodSpec, SafetyLayer
 from resdob.app.threads import limit_blas_threads
 from resdob.app.training import TrainConfig
-from resdob.core import Circle, FilterResult, SafetyContext
+from resdob.core import Circle, FilterResult, SafetyContext, SafetyStep
 from resdob.dynamics import PointNominal
 from resdob.learning import PPOLagConfig, ResidualConfig
+from resdob.methods import MethodSpec, SafetyLayer, build_residual
+from resdob.safety import BatchFilterResult, SpecBatch
 
 
 class ToyPointEnv(gym.Env):
@@ -57,13 +58,9 @@ class ToyPointEnv(gym.Env):
         u0 = np.zeros(2)
         true = self.true_model.f(x) + self.true_model.g(x) @ u0 + self._wind()
         nom = self.nominal_model.f(x) + self.nominal_model.g(x) @ u0
-        return {
-            "cost": cost,
-            "state": x.copy(),
-            "disturbance": true - nom,
-            "safety_context": SafetyContext(specs=(self.hazard,), t_ns=self.t * self.dt_ns),
-            "t_ns": self.t * self.dt_ns,
-        }
+        ctx = SafetyContext(specs=(self.hazard,), t_ns=self.t * self.dt_ns)
+        step = SafetyStep(state=x.copy(), context=ctx, cost=cost, disturbance=true - nom)
+        return {**step.to_info(), "t_ns": self.t * self.dt_ns}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -120,6 +117,27 @@ class BrakeFilter:
             solver="none",
         )
 
+    def filter_batch(self, x, u_nominal, specs: SpecBatch | list[SafetyContext], disturbance=None) -> BatchFilterResult:
+        """One :meth:`filter` per environment (the hazard read back from packed specs)."""
+        if isinstance(specs, SpecBatch):
+            contexts = [SafetyContext(specs=(Circle(tuple(row[0, :2]), float(row[0, 4])),)) for row in specs.data]
+        else:
+            contexts = list(specs)
+        rs = [self.filter(xi, ui, c) for xi, ui, c in zip(x, u_nominal, contexts)]
+        return BatchFilterResult(
+            u=np.stack([r.u for r in rs]),
+            u_nominal=np.stack([r.u_nominal for r in rs]),
+            feasible=np.array([r.feasible for r in rs]),
+            slack=np.zeros(len(rs)),
+            active=np.zeros((len(rs), 1), dtype=bool),
+            barriers=np.stack([r.barriers for r in rs]),
+            iterations=np.zeros(len(rs), dtype=int),
+            solve_time_s=sum(r.solve_time_s for r in rs),
+            solver="none",
+            fallback=np.zeros(len(rs), dtype=bool),
+            fallback_reason=(None,) * len(rs),
+        )
+
 
 # -- helpers for the training-loop tests (tests/app/test_train*.py) ----------------------------------
 
@@ -145,8 +163,10 @@ def toy_env() -> ToyPointEnv:
     return ToyPointEnv(episode_length=60)
 
 
-def toy_layer(spec: MethodSpec, meta, residual) -> SafetyLayer:
-    return SafetyLayer(filter=BrakeFilter() if spec.filter else None, observer=None)
+def toy_layer(spec: MethodSpec, meta, residual: ResidualConfig) -> SafetyLayer:
+    return SafetyLayer(
+        filter=BrakeFilter() if spec.filter else None, residual=build_residual(spec, meta.nominal_model, residual)
+    )
 
 
 def one_thread() -> None:

@@ -1,29 +1,46 @@
 """The paper's five methods assembled for the car, and the emulated world behind the bus.
 
 :func:`build_method` turns a :class:`MethodConfig` into the injected parts of
-the harness (nominal model with model error, DOB with declared assumptions,
-online residual, robust CBF filter preset, goal-seeking policy);
-:func:`build_plant` makes the emulator's F1/10 plant with wind. Both configs
-are written into every log, so a replay rebuilds exactly the same parts.
+the harness: the nominal model with model error and the goal-seeking policy
+here, observer, residual and filter from :func:`resdob.methods.build_safety_layer`
+(the builder training uses, with the same options). :func:`build_plant` makes
+the emulator's F1/10 plant with wind. Both configs are written into every log,
+so a replay rebuilds exactly the same parts (:func:`method_config_from_dict`
+also reads the logs written before the options were shared).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any
 
-from resdob.core import ControlAffineModel, InvalidInputError, Plant, TimeNs, option
+from resdob.core import (
+    ControlAffineModel,
+    InvalidInputError,
+    MethodName,
+    Plant,
+    TimeNs,
+    config_from_dict,
+    ns_to_seconds,
+    option,
+)
 from resdob.dynamics import F110Nominal, F110Plant, ModelError, Wind
-from resdob.estimation import DisturbanceAssumptions, DisturbanceObserver
 from resdob.firmware_bridge import STEER_MAX_RAD, STEER_MIN_RAD
 from resdob.hil.harness import Method
 from resdob.hil.task import CommutePolicy, CommuteTask
-from resdob.learning import MLPResidual, ResidualConfig
-from resdob.safety import METHODS, CBFFilter, method_preset
+from resdob.learning import ResidualConfig
+from resdob.methods import (
+    METHOD_HELP,
+    RESIDUAL_HELP,
+    SAFETY_HELP,
+    SafetyLayer,
+    SafetyOptions,
+    build_safety_layer,
+    default_residual_config,
+    method_spec,
+)
 from resdob.sim import arena
-
-MethodName = Literal["ppo-lag", "cbf", "dob-cbf", "res-cbf", "res-dob-cbf"]
 
 SERVO_STEER_LIMIT = min(abs(STEER_MIN_RAD), abs(STEER_MAX_RAD))
 """Largest symmetric steering angle the F1TENTH servo clamp can deliver (≈ 0.263 rad)."""
@@ -31,45 +48,64 @@ SERVO_STEER_LIMIT = min(abs(STEER_MIN_RAD), abs(STEER_MAX_RAD))
 
 @dataclass(frozen=True)
 class MethodConfig:
-    """One method on the car: which parts, their gains and what is declared about d."""
+    """One method on the car: the robot's own settings, and the safety options every command shares."""
 
-    method: MethodName = option("res-dob-cbf", help="Method: ppo-lag, cbf, dob-cbf, res-cbf or res-dob-cbf.")
+    method: MethodName = option("res-dob-cbf", help=METHOD_HELP)
     robot_radius: float = option(0.2, help="Car footprint radius added to every obstacle and wall (m).")
     model_error: float = option(0.5, help="Relative error of the nominal model's identified parameters.")
     model_error_seed: int = option(0, help="Seed of the model-error signs.")
-    alphas: tuple[float, ...] = option((2.0, 2.0), help="HOCBF class-K gains (1/s).")
-    dob_a: float = option(1.0, help="DOB predictor gain a (1/s).")
-    dob_T_ms: float = option(10.0, help="DOB estimation period T (ms).")
-    l_t: float = option(2.0, help="Declared Lipschitz constant of d in time (units of d per s).")
-    theta: float = option(2.0, help="Declared bound on ||d|| over the state set.")
-    gamma_cap: float = option(0.5, help="DOB bound used before the observer has converged.")
-    residual_lr: float = option(1e-3, help="Online residual learning rate.")
-    residual_seed: int = option(0, help="Seed of the residual network.")
     v_max: float = option(1.5, help="Cruise speed of the goal-seeking policy (m/s).")
+    safety: SafetyOptions = option(factory=SafetyOptions, help=SAFETY_HELP)
+    residual: ResidualConfig = option(factory=default_residual_config, help=RESIDUAL_HELP)
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise InvalidInputError(f"MethodConfig: unknown method {self.method!r}; known: {', '.join(METHODS)}")
-        for name in ("robot_radius", "dob_a", "dob_T_ms", "residual_lr", "v_max"):
+        method_spec(self.method)
+        for name in ("robot_radius", "v_max"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise InvalidInputError(f"MethodConfig: {name} must be finite and > 0, got {v}")
-        for name in ("l_t", "theta", "gamma_cap"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise InvalidInputError(f"MethodConfig: {name} must be finite and ≥ 0, got {v}")
         if not (0 <= self.model_error < 1):
             raise InvalidInputError(f"MethodConfig: model_error must be in [0, 1), got {self.model_error}")
 
-    @property
-    def uses_dob(self) -> bool:
-        """Whether the method has a disturbance observer (as its safety preset says)."""
-        return method_preset(self.method).use_dob
 
-    @property
-    def uses_residual(self) -> bool:
-        """Whether the method learns a residual model (as its safety preset says)."""
-        return method_preset(self.method).use_residual
+_LEGACY_SAFETY = {
+    "alphas": "alphas",
+    "dob_a": "dob_a",
+    "l_t": "dob_l_t",
+    "theta": "dob_theta",
+    "gamma_cap": "gamma_cap",
+}
+"""Old flat :class:`MethodConfig` key → :class:`~resdob.methods.SafetyOptions` field."""
+
+
+def method_config_from_dict(data: dict[str, Any], period_ns: TimeNs) -> MethodConfig:
+    """The :class:`MethodConfig` stored in a log, also from logs written before the options were shared.
+
+    Those stored the safety options flat under the car's own names (``theta``,
+    ``l_t``, the DOB period as ``dob_T_ms``, ``residual_lr``/``residual_seed``)
+    and meant the car's former defaults for what they did not store: every
+    state row estimated and learnt. They are mapped onto the shared options
+    here, so old logs replay with exactly the parts they were recorded with.
+
+    Args:
+        data: The log's ``method_config``.
+        period_ns: The logged control period (the DOB period was stored in ms).
+
+    Raises:
+        InvalidInputError: Unknown keys, or a DOB period that is not a whole number of control periods.
+    """
+    if "safety" in data or not any(k in data for k in ("dob_T_ms", "theta", "residual_lr")):
+        return config_from_dict(MethodConfig, data)
+    old = dict(data)
+    safety: dict[str, Any] = {new: old.pop(name) for name, new in _LEGACY_SAFETY.items() if name in old}
+    if "dob_T_ms" in old:
+        steps = float(old.pop("dob_T_ms")) * 1e6 / period_ns
+        if round(steps) < 1 or abs(steps - round(steps)) > 1e-9:
+            raise InvalidInputError(f"log: DOB period is {steps:g} control periods, not a whole number")
+        safety["dob_period_steps"] = round(steps)
+    safety["dob_channels"] = list(range(F110Nominal.state_dim))
+    residual = {k: old.pop(f"residual_{k}") for k in ("lr", "seed") if f"residual_{k}" in old}
+    return config_from_dict(MethodConfig, {**old, "safety": safety, "residual": residual})
 
 
 @dataclass(frozen=True)
@@ -95,31 +131,33 @@ def nominal_model(cfg: MethodConfig) -> ControlAffineModel:
     return ModelError(fraction=cfg.model_error, seed=cfg.model_error_seed).apply(base)
 
 
-def build_method(cfg: MethodConfig, task: CommuteTask | None = None) -> Method:
-    """The harness's parts for ``cfg.method``."""
-    model = nominal_model(cfg)
-    residual = (
-        MLPResidual(model, ResidualConfig(lr=cfg.residual_lr, seed=cfg.residual_seed)) if cfg.uses_residual else None
+def build_layer(cfg: MethodConfig, period_ns: TimeNs, model: ControlAffineModel | None = None) -> SafetyLayer:
+    """Observer, residual and filter of ``cfg.method`` on the car, for a control loop of period ``period_ns``.
+
+    ``model`` is the nominal model they believe (default :func:`nominal_model` of ``cfg``).
+    """
+    return build_safety_layer(
+        cfg.method,
+        model=model if model is not None else nominal_model(cfg),
+        robot_radius=cfg.robot_radius,
+        period_s=ns_to_seconds(period_ns),
+        options=cfg.safety,
+        residual=cfg.residual,
     )
-    observer = None
-    if cfg.uses_dob:
-        observer = DisturbanceObserver(
-            model,
-            a=cfg.dob_a,
-            T=cfg.dob_T_ms / 1000.0,
-            residual=residual,
-            assumptions=DisturbanceAssumptions(l_t=cfg.l_t, theta=cfg.theta),
-        )
-    fcfg = method_preset(cfg.method, alphas=cfg.alphas, gamma_cap=cfg.gamma_cap)
-    flt = CBFFilter(model, robot_radius=cfg.robot_radius, observer=observer, residual=residual, config=fcfg)
+
+
+def build_method(cfg: MethodConfig, period_ns: TimeNs, task: CommuteTask | None = None) -> Method:
+    """The harness's parts for ``cfg.method`` at control period ``period_ns``."""
+    model = nominal_model(cfg)
+    layer = build_layer(cfg, period_ns, model)
     task = task if task is not None else CommuteTask()
     return Method(
         policy=CommutePolicy(v_max=cfg.v_max),
         model=model,
         specs=arena.SPECS,
-        observer=observer,
-        residual=residual,
-        safety_filter=flt,
+        observer=layer.observer,
+        residual=layer.residual,
+        safety_filter=layer.filter,
         observation=task.observation,
         name=cfg.method,
     )

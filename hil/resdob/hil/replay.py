@@ -31,7 +31,8 @@ from resdob.core import ResdobError, SafetyContext, TimeNs, config_from_dict
 from resdob.firmware_bridge import CAR_TX, HOST_TX, CanFrame, Codec, FrameRejected
 from resdob.hil.harness import TELEMETRY, HarnessConfig, ResidualTrainer
 from resdob.hil.log import LogData, as_float, read_log
-from resdob.hil.methods import MethodConfig, build_method
+from resdob.hil.methods import build_layer, method_config_from_dict
+from resdob.sim import arena
 
 
 def _vec(v: Any) -> np.ndarray:
@@ -123,9 +124,8 @@ def replay_log(path: str | Path | LogData, *, tolerance: float = 1e-6, max_failu
     hc = log.meta("harness_config")
     if mc is None or hc is None:
         raise ResdobError(f"{log.path}: no resdob method/harness config in the log metadata; not a resdob HIL log?")
-    mcfg = config_from_dict(MethodConfig, mc)
     hcfg = config_from_dict(HarnessConfig, hc)
-    method = build_method(mcfg)
+    method = build_layer(method_config_from_dict(mc, hcfg.period_ns), hcfg.period_ns)
     trainer = (
         ResidualTrainer(method.residual, hcfg.train_every, hcfg.train_batch)
         if method.residual is not None and hcfg.train_every > 0
@@ -157,7 +157,7 @@ def replay_log(path: str | Path | LogData, *, tolerance: float = 1e-6, max_failu
             report.failures.append(msg)
 
     pending: list[tuple[int, np.ndarray, np.ndarray, SafetyContext]] = []
-    flt = method.safety_filter
+    flt = method.filter
 
     def flush() -> None:
         """Filter the pending steps in one batch (same results as one call each)."""
@@ -166,14 +166,8 @@ def replay_log(path: str | Path | LogData, *, tolerance: float = 1e-6, max_failu
             return
         xs = np.stack([p[1] for p in pending])
         us = np.stack([p[2] for p in pending])
-        batch = flt.filter_batch(xs, us, [p[3] for p in pending]) if hasattr(flt, "filter_batch") else None
-        if batch is not None:
-            u_r, h_r, feas_r = batch.u, batch.barriers, np.asarray(batch.feasible, dtype=bool)
-        else:
-            results = [flt.filter(x, u_nom, ctx) for _, x, u_nom, ctx in pending]
-            u_r = np.stack([r.u for r in results])
-            h_r = np.stack([np.asarray(r.barriers, float) for r in results])
-            feas_r = np.array([r.feasible for r in results], dtype=bool)
+        batch = flt.filter_batch(xs, us, [p[3] for p in pending])
+        u_r, h_r, feas_r = batch.u, batch.barriers, np.asarray(batch.feasible, dtype=bool)
         ks = [p[0] for p in pending]
         maxd["u"] = max(maxd["u"], _diff(u_r, np.stack([_vec(filt[k]["u"]) for k in ks])))
         if all(k in bars for k in ks):
@@ -224,7 +218,7 @@ def replay_log(path: str | Path | LogData, *, tolerance: float = 1e-6, max_failu
             trainer.observe(int(st["t_meas_ns"]), x, u_prev)
         if flt is None or k not in noms or k not in filt:
             continue
-        pending.append((k, x, _vec(noms[k]["u"]), SafetyContext(specs=method.specs, t_ns=t, disturbance=est)))
+        pending.append((k, x, _vec(noms[k]["u"]), SafetyContext(specs=arena.SPECS, t_ns=t, disturbance=est)))
     flush()
     report.wall_s = time.perf_counter() - t0
     report.steps = len(steps)

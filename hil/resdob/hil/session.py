@@ -87,7 +87,7 @@ def run_session(spec: SessionSpec, record: str | Path | None = None, *, quiet: b
     channel = spec.channel or f"resdob-{uuid.uuid4().hex[:12]}"
     clock: ManualClock | MonotonicClock = ManualClock(0) if (spec.emulate and spec.lockstep) else MonotonicClock()
     task = CommuteTask()
-    method = build_method(spec.method, task)
+    method = build_method(spec.method, spec.harness.period_ns, task)
     if spec.policy.checkpoint is not None:
         agent, io = load_policy_checkpoint(spec.policy.checkpoint)
         method.agent = OnCarAgent(

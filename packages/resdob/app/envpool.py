@@ -52,11 +52,10 @@ def _flat(obs: Any) -> np.ndarray:
 def meta_of(env: Any) -> EnvMeta:
     """Read :class:`EnvMeta` from a resdob env."""
     base = env.unwrapped
-    dt = float(getattr(base, "dt", 0.0)) or ns_to_seconds(int(base.dt_ns))
     return EnvMeta(
         nominal_model=base.nominal_model,
         robot_radius=float(base.robot_radius),
-        dt_s=dt,
+        dt_s=ns_to_seconds(int(base.dt_ns)),
         obs_dim=int(np.prod(env.observation_space.shape)),
     )
 

@@ -15,11 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from resdob.app.envpool import EnvMeta
-from resdob.app.methods import MethodSpec, SafetyLayer
-from resdob.app.training import CHECKPOINT, Trainer, derive_seed, load_checkpoint, load_config, make_env
+from resdob.app.training import CHECKPOINT, LayerFactory, Trainer, derive_seed, load_checkpoint, load_config, make_env
 from resdob.core import InvalidInputError
-from resdob.learning import MLPResidual
 
 
 @dataclass
@@ -42,7 +39,7 @@ def evaluate(
     video: Path | None = None,
     checkpoint: Path | None = None,
     env_factory: Callable[[], Any] | None = None,
-    layer_factory: Callable[[MethodSpec, EnvMeta, MLPResidual | None], SafetyLayer] | None = None,
+    layer_factory: LayerFactory | None = None,
 ) -> dict[str, Any]:
     """Run ``episodes`` episodes of the run's policy and report return, cost, violations, interventions.
 

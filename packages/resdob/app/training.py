@@ -47,14 +47,16 @@ import numpy as np
 import torch
 
 from resdob.app.envpool import EnvMeta, InProcessPool, SubprocessPool
-from resdob.app.methods import METHOD_NAMES, MethodSpec, SafetyLayer, SafetySettings, build_safety_layer, method_spec
 from resdob.app.threads import limit_blas_threads
 from resdob.core import (
+    METHOD_NAMES,
     ControlAffineModel,
     DisturbanceEstimate,
     InvalidInputError,
+    MethodName,
     ResdobError,
     SafetyContext,
+    SafetyStep,
     TransitionBatch,
     config_from_dict,
     config_to_dict,
@@ -72,6 +74,17 @@ from resdob.learning import (
     RolloutBuffer,
     load_checkpoint,
     save_checkpoint,
+)
+from resdob.methods import (
+    METHOD_HELP,
+    RESIDUAL_HELP,
+    SAFETY_HELP,
+    MethodSpec,
+    SafetyLayer,
+    SafetyOptions,
+    build_safety_layer,
+    default_residual_config,
+    method_spec,
 )
 
 ROBOTS = ("point", "car", "f110")
@@ -102,9 +115,7 @@ class TrainConfig:
     task: Literal["goal1", "goal2", "button1", "button2", "push1", "push2", "arena"] = option(
         "goal1", help="Safety-Gym task (arena: the F1/10 car's)"
     )
-    method: Literal["ppo-lag", "cbf", "dob-cbf", "res-cbf", "res-dob-cbf"] = option(
-        "res-dob-cbf", help="one of the paper's five methods"
-    )
+    method: MethodName = option("res-dob-cbf", help=METHOD_HELP)
     steps: int = option(60_000, help="total environment steps (rounded up to whole epochs); default fits `make run`")
     seed: int = option(0, help="seed of everything random in the run")
     num_envs: int = option(4, help="environments stepped together (vectorised rollouts)")
@@ -120,13 +131,9 @@ class TrainConfig:
         0, help="worker processes stepping the envs (0: in this process); results do not depend on it"
     )
     checkpoint_every: int = option(5, help="epochs between numbered checkpoints (last.pt is written every epoch)")
-    safety: SafetySettings = option(factory=SafetySettings, help="safety-layer gains and declared disturbance")
+    safety: SafetyOptions = option(factory=SafetyOptions, help=SAFETY_HELP)
     ppo: PPOLagConfig = option(factory=PPOLagConfig, help="PPO-Lagrangian settings")
-    residual: ResidualConfig = option(
-        factory=lambda: ResidualConfig(rows=(0, 1, 2, 3), inputs=(2, 3, 4, 5)),
-        help="residual model settings (default: learn the x, y, θ, v_x rows the kinematic models use, "
-        "from θ, v_x, v_y, ω — not from the position)",
-    )
+    residual: ResidualConfig = option(factory=default_residual_config, help=RESIDUAL_HELP)
 
     def __post_init__(self) -> None:
         env_id(self.robot, self.task)
@@ -222,22 +229,23 @@ class VecStep:
     finished: list[tuple[float, float]]
 
 
-LayerFactory = Callable[[MethodSpec, EnvMeta, MLPResidual | None], SafetyLayer]
+LayerFactory = Callable[[MethodSpec, EnvMeta, ResidualConfig], SafetyLayer]
 
 
 class Trainer:
     """Runs Algorithm 1 for one :class:`TrainConfig` on a pool of ``num_envs`` environments.
 
     One safety layer serves the whole pool: the filter is called once per
-    vector step (``filter_batch`` when it has one) and the observer runs batched
+    vector step (``filter_batch``) and the observer runs batched
     on the loop's own clock (``t = k·dt``), with rows restarted when their env
     starts a new episode.
 
     Args:
         cfg: The run.
         env_factory: Builds one environment (default :func:`make_env`); tests pass a small one.
-        layer_factory: Builds the :class:`SafetyLayer` from ``(spec, env meta, residual)``
-            (default: :func:`resdob.app.methods.build_safety_layer`).
+        layer_factory: Builds the :class:`~resdob.methods.SafetyLayer` from ``(spec, env meta,
+            residual settings)`` (default: :func:`resdob.methods.build_safety_layer`); its
+            residual model, if any, is the one the loop trains.
         workers: Worker processes stepping the envs (0: in this process). Results do not depend on it.
     """
 
@@ -270,9 +278,9 @@ class Trainer:
         self.amap = ActionMap(self.model)
         # the residual's seed is mixed with the run's, so --seed changes its initial weights too
         res_cfg = dataclasses.replace(cfg.residual, seed=derive_seed(cfg.seed, 3, cfg.residual.seed))
-        self.residual = MLPResidual(self.model, res_cfg) if self.spec.residual else None
         factory = layer_factory or self._default_layer
-        self.layer = factory(self.spec, meta, self.residual)
+        self.layer = factory(self.spec, meta, res_cfg)
+        self.residual: MLPResidual | None = self.layer.residual
         self.agent = PPOLagrangian(self.obs_dim, self.act_dim, cfg.ppo, seed=derive_seed(cfg.seed, 1))
         self.buffer = RolloutBuffer(cfg.epoch_steps, cfg.num_envs, self.obs_dim, self.act_dim)
         self.epoch = 0
@@ -292,24 +300,23 @@ class Trainer:
         self._packed: tuple[tuple[Any, ...], Any] | None = None
         self._snapshot = self.state_dict()
 
-    def _default_layer(self, spec: MethodSpec, meta: EnvMeta, residual: MLPResidual | None) -> SafetyLayer:
+    def _default_layer(self, spec: MethodSpec, meta: EnvMeta, residual: ResidualConfig) -> SafetyLayer:
         return build_safety_layer(
             spec,
             model=meta.nominal_model,
             robot_radius=meta.robot_radius,
-            dt_s=meta.dt_s,
+            period_s=meta.dt_s,
+            options=self.cfg.safety,
             residual=residual,
-            settings=self.cfg.safety,
         )
 
     # -- environment bookkeeping ----------------------------------------------------------------
     def _take(self, i: int, obs: np.ndarray, info: dict[str, Any]) -> None:
+        step = SafetyStep.from_info(info)
         self.obs[i] = obs
-        self.x[i] = np.asarray(info["state"], dtype=np.float64)
-        self.ctx[i] = info.get("safety_context") or SafetyContext()
-        d = info.get("disturbance")
-        d_arr = None if d is None else np.asarray(d, dtype=np.float64).reshape(-1)
-        self.true_d[i] = d_arr if d_arr is not None and d_arr.shape == self.x[i].shape else None
+        self.x[i] = step.state
+        self.ctx[i] = step.context
+        self.true_d[i] = step.disturbance
 
     def reset(self, seeds: list[int | None]) -> None:
         """Reset every env (``seeds`` per env) and restart the observer."""
@@ -322,9 +329,6 @@ class Trainer:
         self.k = 0
         if self.layer.observer is not None:
             self.layer.observer.reset(0, self.x.copy())
-        reset_filter = getattr(self.layer.filter, "reset", None)
-        if callable(reset_filter):
-            reset_filter()
 
     def _estimate(self) -> DisturbanceEstimate | None:
         dob = self.layer.observer
@@ -356,28 +360,9 @@ class Trainer:
         n = self.cfg.num_envs
         if flt is None:
             return u_rl, np.zeros(n, dtype=bool), 0, 0
-        batch = getattr(flt, "filter_batch", None)
-        if callable(batch):
-            fr = batch(self.x, u_rl, self._specs(), disturbance=est)
-            u = np.asarray(fr.u, dtype=np.float64)
-            return u, fr.intervention > 1e-9, int(np.count_nonzero(~fr.feasible)), int(np.count_nonzero(fr.fallback))
-        u = u_rl.copy()
-        inter = np.zeros(n, dtype=bool)
-        infeasible = fallbacks = 0
-        for i in range(n):
-            ctx = self.ctx[i]
-            if est is not None:
-                d = np.asarray(est.d_hat).reshape(n, -1)[i]
-                bound = np.broadcast_to(np.asarray(est.bound, dtype=np.float64), (n,))[i]
-                ctx = dataclasses.replace(
-                    ctx, disturbance=DisturbanceEstimate(est.t_ns, d, float(bound), est.fault_of(i))
-                )
-            res = flt.filter(self.x[i], u_rl[i], ctx)
-            u[i] = res.u
-            inter[i] = res.intervened
-            infeasible += 0 if res.feasible else 1
-            fallbacks += 0 if res.fallback is None else 1
-        return u, inter, infeasible, fallbacks
+        fr = flt.filter_batch(self.x, u_rl, self._specs(), disturbance=est)
+        u = np.asarray(fr.u, dtype=np.float64)
+        return u, fr.intervention > 1e-9, int(np.count_nonzero(~fr.feasible)), int(np.count_nonzero(fr.fallback))
 
     def vector_step(self, action: Action) -> VecStep:
         """Lines 4–6 and 8 of Algorithm 1 for all envs: DOB estimate, filter, env step, stored action."""
@@ -410,7 +395,7 @@ class Trainer:
         for i, r in enumerate(results):
             c = float(r.info.get("cost", 0.0))
             reward[i], cost[i] = r.reward, c
-            x1[i] = np.asarray(r.info["state"], dtype=np.float64)
+            x1[i] = SafetyStep.from_info(r.info).state
             self.ep_return[i] += r.reward
             self.ep_cost[i] += c
             if r.reset is not None:

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from resdob.app.bench.grid import ArenaPretrain, Cell, cost_limit_for
-from resdob.core import ResdobError
+from resdob.core import ResdobError, json_dumps
 
 DONE_FILE = "DONE.json"
 CELL_FILE = "cell.json"
@@ -55,20 +55,10 @@ def write_json_atomic(path: Path, obj: Any) -> None:
     """Write JSON through a temp file and a rename, so readers never see a torn file."""
     tmp = path.with_name(path.name + ".tmp")
     with tmp.open("w") as fh:
-        json.dump(_clean(obj), fh, indent=2, sort_keys=True)
+        fh.write(json_dumps(obj, indent=2, sort_keys=True))
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
-
-
-def _clean(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def cell_to_dict(cell: Cell) -> dict[str, Any]:
@@ -155,7 +145,7 @@ def train_config(cell: Cell) -> Any:
     return TrainConfig(
         robot=cell.robot,  # type: ignore[arg-type]
         task=cell.task,  # type: ignore[arg-type]
-        method=cell.method,  # type: ignore[arg-type]
+        method=cell.method,
         steps=cell.steps,
         seed=cell.seed,
         num_envs=cell.num_envs,
@@ -300,6 +290,7 @@ def _run_arena(cell: Cell, cell_dir: Path) -> dict[str, Any]:
         from resdob.hil.harness import HarnessConfig
         from resdob.hil.methods import MethodConfig
         from resdob.hil.session import SessionSpec, run_session
+        from resdob.methods import default_residual_config
     except ImportError as err:  # pragma: no cover - the HIL package ships with resdob
         raise ResdobError(f"arena cell needs resdob.hil (the HIL harness and emulator): {err}") from err
 
@@ -307,7 +298,11 @@ def _run_arena(cell: Cell, cell_dir: Path) -> dict[str, Any]:
     ckpt, pre = pretrain_arena_policy(cell, cell_dir.parent / PRETRAIN_DIR)
     pre_wall = time.perf_counter() - t_pre
     spec = SessionSpec(
-        method=MethodConfig(method=cell.method, model_error_seed=cell.seed, residual_seed=cell.seed),  # type: ignore[arg-type]
+        method=MethodConfig(
+            method=cell.method,
+            model_error_seed=cell.seed,
+            residual=dataclasses.replace(default_residual_config(), seed=cell.seed),
+        ),
         harness=HarnessConfig(train_every=ARENA_RESIDUAL_EVERY),
         policy=PolicyConfig(
             policy=f"checkpoint:{ckpt}", train=True, update_every=cell.update_every, policy_seed=cell.seed

@@ -54,7 +54,7 @@ def measure(scale: Scale, *, arena_s: float = 10.0, epochs: int = 1) -> tuple[Th
         arena_rates = []
         for m in scale.methods:
             t0 = time.perf_counter()
-            s = run_session(SessionSpec(method=MethodConfig(method=m), duration_s=arena_s))  # type: ignore[arg-type]
+            s = run_session(SessionSpec(method=MethodConfig(method=m), duration_s=arena_s))
             arena_rates.append(s["steps"] / (time.perf_counter() - t0))
         arena_rate = statistics.median(arena_rates)
         detail["arena"] = dict(zip(scale.methods, arena_rates, strict=True))

@@ -1,8 +1,9 @@
 """``resdob verify``: formal checks and falsification of the safety layer's assumptions.
 
 ``resdob verify {dob-bound,cbf-validity,invariance,all} [--robot R] [--out DIR]``
-runs the checks of :mod:`resdob.verification` at the app's own settings
-(:class:`resdob.app.methods.SafetySettings`) and writes ``report.md`` and
+runs the checks of :mod:`resdob.verification` at the safety options training
+and the car use (:class:`resdob.methods.SafetyOptions`, the same ``--safety-*``
+flags and defaults as ``resdob train`` and ``resdob hil run``) and writes ``report.md`` and
 ``report.json`` (each check, its assumptions, result, certificate degree,
 solver and time) plus replayable failing cases under ``DIR/cases``.
 """
@@ -20,7 +21,10 @@ CHECKS = ("dob-bound", "cbf-validity", "invariance", "all")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    """Add verify's flags."""
+    """Add verify's flags (and the shared ``--safety-*`` options)."""
+    from resdob.core import add_config_arguments
+    from resdob.methods import SAFETY_PREFIX, SafetyOptions
+
     parser.add_argument("check", choices=CHECKS, help="which check to run ('all' runs the three)")
     parser.add_argument(
         "--robot",
@@ -37,12 +41,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--replay", type=Path, default=None, help="with 'invariance': re-run one saved case file instead of searching"
     )
+    add_config_arguments(parser, SafetyOptions, prefix=SAFETY_PREFIX)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Run the chosen checks, print a summary, write the report."""
-    from resdob.app.methods import SafetySettings
-    from resdob.core import InvalidInputError
+    from resdob.core import InvalidInputError, config_from_args
+    from resdob.methods import SAFETY_PREFIX, SafetyOptions
     from resdob.verification import (
         Report,
         SosConfig,
@@ -55,7 +60,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     if args.replay is not None:
         return _replay(args.check, args.replay)
-    app = SafetySettings()
+    app = config_from_args(SafetyOptions, args, prefix=SAFETY_PREFIX)
     robots = tuple(dict.fromkeys(args.robot or ("point", "car", "f110")))
     if args.examples is not None and args.examples < 1:
         raise InvalidInputError("--examples must be ≥ 1")
@@ -75,7 +80,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         meta={
             "robots": ", ".join(robots),
             "settings": f"α = {s.alphas}, a = {s.dob_a}, T = {s.dob_period_steps} step(s), l_t = {s.dob_l_t}, "
-            f"θ = {s.dob_theta}, rows {s.dob_channels} (resdob.app SafetySettings defaults)",
+            f"θ = {s.dob_theta}, rows {s.dob_channels} (--safety-* options)",
             "γ(T) per robot": ", ".join(f"{r} {gamma_at(s, r):.4g}" for r in robots),
         }
     )

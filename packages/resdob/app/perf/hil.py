@@ -42,7 +42,8 @@ def _realtime_run(seconds: float) -> dict[str, float]:
     host = CanBusTransport("virtual", ch, clock=clock)
     car = CanBusTransport("virtual", ch, clock=clock)
     task = CommuteTask()
-    harness = Harness(host, build_method(MethodConfig(), task), clock, HarnessConfig(rate_hz=100.0), task=task)
+    hcfg = HarnessConfig(rate_hz=100.0)
+    harness = Harness(host, build_method(MethodConfig(), hcfg.period_ns, task), clock, hcfg, task=task)
     emu = CarEmulator(car, build_plant(WorldConfig()), clock, EmulatorConfig())
     pose_id = emu.codec.bus_id("POSE")
     pose_sent: dict[int, int] = {}

@@ -10,8 +10,8 @@ import numpy as np
 from resdob.app.perf import Measurement, rate, time_per_call
 
 if TYPE_CHECKING:
-    from resdob.app.methods import MethodName
     from resdob.app.training import Trainer
+    from resdob.core import MethodName
 
 DESCRIPTION = "end-to-end training env steps/s (ppo-lag, res-dob-cbf on PointGoal1, paper disturbances)"
 SUITE = "training"

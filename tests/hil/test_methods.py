@@ -1,0 +1,70 @@
+"""The car's method config: the shared safety options, and logs written before they were shared."""
+
+from __future__ import annotations
+
+import pytest
+
+from resdob.core import InvalidInputError, config_from_dict, config_to_dict
+from resdob.hil.harness import HarnessConfig
+from resdob.hil.methods import MethodConfig, build_layer, method_config_from_dict
+from resdob.learning import ResidualConfig
+from resdob.methods import SafetyOptions, default_residual_config
+
+PERIOD_NS = HarnessConfig().period_ns  # 100 Hz
+
+# What every log in ci/logs stores (the car's own option names before issue 14).
+OLD = {
+    "__class__": "MethodConfig",
+    "method": "res-dob-cbf",
+    "robot_radius": 0.2,
+    "model_error": 0.5,
+    "model_error_seed": 0,
+    "alphas": [2.0, 2.0],
+    "dob_a": 1.0,
+    "dob_T_ms": 10.0,
+    "l_t": 2.0,
+    "theta": 2.0,
+    "gamma_cap": 0.5,
+    "residual_lr": 0.001,
+    "residual_seed": 3,
+    "v_max": 1.5,
+}
+
+
+def test_defaults_are_the_training_defaults():
+    cfg = MethodConfig()
+    assert cfg.safety == SafetyOptions() and cfg.residual == default_residual_config()
+
+
+def test_new_configs_round_trip_through_the_log_metadata():
+    cfg = MethodConfig(method="dob-cbf", safety=SafetyOptions(dob_theta=3.0))
+    assert method_config_from_dict(config_to_dict(cfg), PERIOD_NS) == cfg
+
+
+def test_old_logs_map_onto_the_shared_options_with_the_cars_former_defaults():
+    cfg = method_config_from_dict(OLD, PERIOD_NS)
+    assert cfg.safety == SafetyOptions(
+        alphas=(2.0, 2.0), dob_l_t=2.0, dob_theta=2.0, dob_period_steps=1, dob_channels=(0, 1, 2, 3, 4, 5)
+    )
+    assert cfg.residual == ResidualConfig(lr=0.001, seed=3)  # every row learnt, from every state entry
+    assert (cfg.method, cfg.model_error, cfg.v_max) == ("res-dob-cbf", 0.5, 1.5)
+    layer = build_layer(cfg, PERIOD_NS)
+    assert layer.observer is not None and layer.observer.period_ns == PERIOD_NS  # type: ignore[attr-defined]
+    assert bool(layer.observer.mask.all())  # type: ignore[attr-defined]
+
+
+def test_old_dob_period_must_be_whole_control_periods():
+    assert method_config_from_dict({**OLD, "dob_T_ms": 20.0}, PERIOD_NS).safety.dob_period_steps == 2
+    with pytest.raises(InvalidInputError, match="whole number"):
+        method_config_from_dict({**OLD, "dob_T_ms": 15.0}, PERIOD_NS)
+    with pytest.raises(InvalidInputError, match="unknown config keys"):
+        method_config_from_dict({**OLD, "dob_gain": 1.0}, PERIOD_NS)
+
+
+def test_bad_car_settings_are_rejected():
+    with pytest.raises(InvalidInputError):
+        MethodConfig(method="sac")  # type: ignore[arg-type]
+    with pytest.raises(InvalidInputError):
+        MethodConfig(v_max=0.0)
+    with pytest.raises(InvalidInputError):
+        config_from_dict(MethodConfig, {"safety": {"dob_theta": -1.0}})
