@@ -45,3 +45,12 @@ def test_verify_invariance_saves_and_replays_a_case(tmp_path: Path, capsys: pyte
     assert main(["verify", "invariance", "--replay", str(cases[0]), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["exited"] and summary["robot"] == "car"
+
+
+def test_verify_checks_the_safety_options_given_as_on_train(tmp_path: Path) -> None:
+    options = ["--safety-dob-theta", "4.0", "--safety-dob-l-t", "1.5"]
+    code = main(["verify", "dob-bound", "--robot", "point", "--no-sweep", "--out", str(tmp_path), *options])
+    assert code == 0
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert "l_t = 1.5" in rep["meta"]["settings"] and "θ = 4.0" in rep["meta"]["settings"]
+    assert main(["verify", "dob-bound", "--out", str(tmp_path), "--safety-dob-theta", "-1"]) == 2

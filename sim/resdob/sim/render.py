@@ -251,7 +251,7 @@ def render_frame(env: Any, size: int = 400) -> np.ndarray:
     from resdob.sim.f110_arena import F110ArenaEnv
     from resdob.sim.safety_gym import SafetyGymEnv
 
-    inner = getattr(env, "unwrapped", env)
+    inner = env.unwrapped  # gymnasium: the env itself when it is not wrapped
     if isinstance(inner, SafetyGymEnv):
         return render_safety_gym(inner, size)
     if isinstance(inner, F110ArenaEnv):

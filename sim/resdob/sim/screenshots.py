@@ -16,6 +16,7 @@ import numpy as np
 
 import resdob.sim
 from resdob.sim.render import render_frame
+from resdob.sim.safety_gym import SafetyGymEnv
 
 
 def _seek(env: gym.Env) -> np.ndarray:
@@ -23,8 +24,8 @@ def _seek(env: gym.Env) -> np.ndarray:
     u = env.unwrapped
     x = u._state  # type: ignore[attr-defined]
     target = u.goal_xy  # type: ignore[attr-defined]
-    if getattr(u, "spec_task", None) is not None and u.spec_task.task == "push":  # type: ignore[attr-defined]
-        target = u.positions("box")[0]  # type: ignore[attr-defined]
+    if isinstance(u, SafetyGymEnv) and u.spec_task.task == "push":
+        target = u.positions("box")[0]
     err = math.atan2(target[1] - x[1], target[0] - x[0]) - x[2]
     err = (err + math.pi) % (2 * math.pi) - math.pi
     robot = u.robot  # type: ignore[attr-defined]

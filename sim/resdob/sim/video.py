@@ -61,7 +61,7 @@ def record_episode(
     """
     from resdob.sim.render import render_frame
 
-    if getattr(env, "render_mode", None) != "rgb_array":
+    if env.render_mode != "rgb_array":
         raise InvalidInputError("record_episode: make the env with render_mode='rgb_array'")
 
     def frame() -> np.ndarray:

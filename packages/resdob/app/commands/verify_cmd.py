@@ -18,6 +18,7 @@ from typing import Any
 HELP = "Verify the DOB error bound (reachability), CBF validity (SOS) and forward invariance (falsification)."
 
 CHECKS = ("dob-bound", "cbf-validity", "invariance", "all")
+DEFAULT_OUT = Path("runs/verify")  # under runs/ like `resdob train`'s runs/train (git-ignored)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -33,7 +34,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="robot to check (repeatable; default: all three)",
     )
-    parser.add_argument("--out", type=Path, default=Path("verify_out"), help="report directory (default: verify_out)")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"report directory (default: {DEFAULT_OUT})")
     parser.add_argument("--examples", type=int, default=None, help="falsification cases per robot and filter mode")
     parser.add_argument("--seed", type=int, default=0, help="seed of the falsification search")
     parser.add_argument("--no-sweep", action="store_true", help="skip the T/a sweep of the DOB check")
