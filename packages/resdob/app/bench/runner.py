@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import datetime as dt
-import json
 import multiprocessing as mp
 import shutil
 import tempfile
@@ -40,7 +39,7 @@ from resdob.app.bench.cells import (
     write_json_atomic,
 )
 from resdob.app.bench.grid import Cell
-from resdob.core import InvalidInputError
+from resdob.core import InvalidInputError, json_dumps
 
 Job = Callable[[Cell, Path], dict[str, Any]]
 Backend = Literal["ray", "local"]
@@ -189,7 +188,7 @@ class _State:
         cell_dir = self.out / cell.cell_id
         cell_dir.mkdir(parents=True, exist_ok=True)
         with (cell_dir / FAILURES_FILE).open("a") as fh:
-            fh.write(json.dumps(rec) + "\n")
+            fh.write(json_dumps(rec) + "\n")
         retry = o.attempts <= self.max_retries
         o.status = "failed"
         if self.on_event:

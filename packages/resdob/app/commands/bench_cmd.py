@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
 import os
 import platform
 import shlex
@@ -21,7 +20,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from resdob.core import InvalidInputError
+from resdob.core import InvalidInputError, json_dumps
 
 HELP = "Reproduce the paper's comparisons: grid of methods × tasks × seeds on Ray or local processes, then report."
 
@@ -170,7 +169,7 @@ def _paper(args: argparse.Namespace) -> dict[str, Any]:
         },
         "estimate_s": est,
     }
-    (out / "bench.json").write_text(json.dumps(manifest, indent=2, sort_keys=True))
+    (out / "bench.json").write_text(json_dumps(manifest, indent=2, sort_keys=True))
     report = build_report(out)
     counts = grid.counts()
     print(

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
-from resdob.core import InvalidInputError
+from resdob.core import InvalidInputError, json_dumps
 
 HELP = "Run performance benchmarks (medians with p10/p90) against the project's targets."
 
@@ -54,6 +53,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     rows = [m.to_dict() for m in results]
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(rows, indent=2))
+        args.out.write_text(json_dumps(rows, indent=2))
     missed = [m.name for m in results if m.meets_target is False]
     return {"suites": names, "measurements": rows, "targets_missed": missed}
