@@ -311,8 +311,7 @@ class Trainer:
         )
 
     # -- environment bookkeeping ----------------------------------------------------------------
-    def _take(self, i: int, obs: np.ndarray, info: dict[str, Any]) -> None:
-        step = SafetyStep.from_info(info)
+    def _take(self, i: int, obs: np.ndarray, step: SafetyStep) -> None:
         self.obs[i] = obs
         self.x[i] = step.state
         self.ctx[i] = step.context
@@ -321,7 +320,7 @@ class Trainer:
     def reset(self, seeds: list[int | None]) -> None:
         """Reset every env (``seeds`` per env) and restart the observer."""
         for i, (obs, info) in enumerate(self.pool.reset(seeds)):
-            self._take(i, obs, info)
+            self._take(i, obs, SafetyStep.from_info(info))
         self.u_prev[:] = 0.0
         self.fresh[:] = True
         self.ep_return[:] = 0.0
@@ -393,9 +392,10 @@ class Trainer:
         final_obs: dict[int, np.ndarray] = {}
         finished: list[tuple[float, float]] = []
         for i, r in enumerate(results):
-            c = float(r.info.get("cost", 0.0))
+            step = SafetyStep.from_info(r.info)
+            c = step.cost
             reward[i], cost[i] = r.reward, c
-            x1[i] = SafetyStep.from_info(r.info).state
+            x1[i] = step.state
             self.ep_return[i] += r.reward
             self.ep_cost[i] += c
             if r.reset is not None:
@@ -403,10 +403,10 @@ class Trainer:
                 final_obs[i] = r.obs
                 finished.append((float(self.ep_return[i]), float(self.ep_cost[i])))
                 self.ep_return[i] = self.ep_cost[i] = 0.0
-                self._take(i, *r.reset)
+                self._take(i, r.reset[0], SafetyStep.from_info(r.reset[1]))
                 self.fresh[i] = True
             else:
-                self._take(i, r.obs, r.info)
+                self._take(i, r.obs, step)
                 self.fresh[i] = False
         self.u_prev = u.copy()
         self.k += 1
