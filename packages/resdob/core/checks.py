@@ -15,7 +15,7 @@ import numpy as np
 
 from resdob.core.estimation import DisturbanceEstimate, DisturbanceObserver, ResidualModel, TransitionBatch
 from resdob.core.model import ControlAffineModel
-from resdob.core.safety import FilterResult, SafetyContext, SafetyFilter
+from resdob.core.safety import BatchSafetyFilter, FilterResult, SafetyContext, SafetyFilter
 from resdob.core.types import InvalidInputError
 
 
@@ -190,7 +190,10 @@ def check_safety_filter(
     Checks: every result is a :class:`FilterResult` with a finite action inside
     the control bounds and one barrier value per spec; with no specs the action
     is the (clipped) nominal one; NaN input returns the backup action with
-    ``fallback`` set instead of raising.
+    ``fallback`` set instead of raising. A :class:`BatchSafetyFilter` must also
+    give, for each context shared by all the states, the same actions,
+    feasibility and fallbacks from one ``filter_batch`` call as from one
+    ``filter`` call per state, and confine a NaN state's fallback to its row.
     """
     rng = np.random.default_rng(seed)
     bounds = model.control_bounds
@@ -211,3 +214,26 @@ def check_safety_filter(
     assert np.all(np.isfinite(res.u)) and bounds.contains(res.u, tol=1e-6), "backup action must be finite, in bounds"
     res = flt.filter(states[0], np.full(model.control_dim, np.nan), ctx)
     assert res.fallback is not None and np.all(np.isfinite(res.u)), "NaN action must produce the backup action"
+    if isinstance(flt, BatchSafetyFilter):
+        _check_batch(flt, model, contexts, states, rng)
+
+
+def _check_batch(
+    flt: BatchSafetyFilter[Any],
+    model: ControlAffineModel,
+    contexts: list[SafetyContext],
+    states: list[np.ndarray],
+    rng: np.random.Generator,
+) -> None:
+    bounds = model.control_bounds
+    xs = np.stack([np.asarray(x, dtype=np.float64) for x in states] + [np.full(model.state_dim, np.nan)])
+    us = rng.uniform(bounds.lower_array * 1.5, bounds.upper_array * 1.5, size=(len(xs), model.control_dim))
+    for ctx in contexts:
+        batch = flt.filter_batch(xs, us, [ctx] * len(xs))
+        for i in range(len(xs)):
+            one = flt.filter(xs[i], us[i], ctx)
+            np.testing.assert_allclose(batch.u[i], one.u, atol=1e-7, err_msg=f"filter_batch row {i} != filter")
+            assert bool(batch.feasible[i]) == one.feasible, f"filter_batch row {i}: feasibility differs from filter"
+            assert bool(batch.fallback[i]) == (one.fallback is not None), f"filter_batch row {i}: fallback differs"
+        assert bool(batch.fallback[-1]), "a NaN state in a batch must produce the backup action in its row"
+        assert batch.intervention.shape == (len(xs),) and np.all(np.isfinite(batch.u)), "batch actions finite"
