@@ -41,21 +41,21 @@ from resdob.app.bench.grid import METHODS, Cell, cost_limit_for
 from resdob.core import MethodName, json_float
 
 REPORT_DIR = "report"
-COLORS: dict[str, str] = {
+COLORS: dict[MethodName, str] = {
     "ppo-lag": "#8c564b",  # brown
     "cbf": "#d62728",  # red
     "dob-cbf": "#1f77b4",  # blue
     "res-cbf": "#e6b800",  # yellow
     "res-dob-cbf": "#2ca02c",  # green
 }
-LABELS: dict[str, str] = {
+LABELS: dict[MethodName, str] = {
     "ppo-lag": "PPO-Lag (w/o CBF)",
     "cbf": "CBF",
     "dob-cbf": "DOB-CBF",
     "res-cbf": "RES-CBF",
     "res-dob-cbf": "RES-DOB-CBF",
 }
-PAPER_F110: dict[str, tuple[float, float]] = {
+PAPER_F110: dict[MethodName, tuple[float, float]] = {
     "ppo-lag": (5.42, 146.1),
     "res-cbf": (3.42, 7.33),
     "dob-cbf": (3.47, 2.60),
@@ -320,7 +320,7 @@ def _arena_report(rdir: Path, arena: dict[str, list[tuple[Cell, dict[str, Any], 
             "paper": PAPER_F110.get(m),
         }
 
-    def cell_txt(m: str, i: int, digits: int) -> str:
+    def cell_txt(m: MethodName, i: int, digits: int) -> str:
         v = methods[m]["commute_time_s" if i == 0 else "violations_per_trip"]
         ours = "—" if v is None or math.isnan(v) else f"{v:.{digits}f}{'s' if i == 0 else ''}"
         p = PAPER_F110.get(m)
