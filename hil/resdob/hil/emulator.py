@@ -1,17 +1,22 @@
-"""An emulated F1/10 car on the far end of the bus: plant + VESC + bridge firmware.
+"""An emulated F1/10 car on the far end of the bus: plant + VESC + the bridge firmware's own code.
 
-It behaves like the car's firmware as far as the bus shows: it obeys SET_RPM,
-SET_CURRENT_BRAKE and SERVO_CMD, latches an e-stop, cuts the motor when no
-motor command came for the VESC's 1000 ms timeout, and sends STATUS,
-STATUS_5, CAR_HEARTBEAT, IMU, POSE and TWIST at the telemetry rate (50 Hz).
-The world behind it is any :class:`resdob.core.Plant` in the nominal F1/10
-control layout ``[c_v, tan δ]`` (the dynamics package's F110Plant with model
-error and wind for real runs).
+The bridge is not imitated here: it is the firmware's C core
+(``firmware_bridge/firmware/core``) loaded through
+:mod:`resdob.firmware_bridge.firmware`. It obeys SERVO_CMD and ESTOP, watches
+the motor commands, latches an e-stop (its own command watchdog included) and
+sends CAR_HEARTBEAT, IMU, POSE and TWIST at the telemetry rate (50 Hz). Python
+adds what is not the bridge: the VESC (SET_RPM, SET_CURRENT_BRAKE, its 1000 ms
+timeout, STATUS and STATUS_5), the sensors feeding the firmware, the servo
+turning the firmware's pulse into a steering angle, and the world behind it:
+any :class:`resdob.core.Plant` in the nominal F1/10 control layout
+``[c_v, tan δ]`` (the dynamics package's F110Plant with model error and wind
+for real runs).
 
 Two ways to run it: stepped (:meth:`CarEmulator.poll` and
 :meth:`CarEmulator.advance_to` on a shared :class:`~resdob.core.ManualClock`,
 deterministic, for tests and CI logs), or as a thread in real time
-(:meth:`CarEmulator.start`). A :class:`FaultPlan` makes it misbehave on purpose.
+(:meth:`CarEmulator.start`). A :class:`FaultPlan` makes the bus and the
+sensors misbehave on purpose.
 """
 
 from __future__ import annotations
@@ -31,13 +36,15 @@ from resdob.firmware_bridge import (
     CanFrame,
     Codec,
     FrameRejected,
-    encode_car_heartbeat,
-    encode_estop,
     servo_to_steering,
 )
+from resdob.firmware_bridge.firmware import BridgeConfig, BridgeFirmware
 from resdob.hil.transport import Transport
 
 MS = 1_000_000
+SERVO_PULSE_MIN_NS = 1_000_000
+"""A hobby servo's pulse for position 0 (1.0 ms); position 1 is 2.0 ms (the VESC servo output's range)."""
+SERVO_PULSE_SPAN_NS = 1_000_000
 
 
 def _windows(name: str, flat: tuple[float, ...]) -> tuple[tuple[int, int], ...]:
@@ -56,6 +63,9 @@ class EmulatorConfig:
     telemetry_hz: float = option(50.0, help="Telemetry rate of STATUS/IMU/POSE/TWIST (Hz).")
     physics_dt_ms: float = option(2.0, help="Plant integration step (ms).")
     command_timeout_ms: float = option(1000.0, help="VESC timeout: motor off this long after the last command (ms).")
+    watchdog_ms: float = option(
+        1000.0, help="Bridge firmware watchdog: SERVO_CMD silence that centres the servo and latches the e-stop (ms)."
+    )
     controller_id: int = option(0, help="VESC controller id of the drive motor.")
     battery_v: float = option(16.8, help="Reported input voltage (V).")
     x0: tuple[float, ...] = option(
@@ -72,6 +82,16 @@ class EmulatorConfig:
             raise InvalidInputError("EmulatorConfig: command_timeout_ms must be > 0")
         if len(self.x0) != 6 or not all(math.isfinite(v) for v in self.x0):
             raise InvalidInputError(f"EmulatorConfig: x0 must be 6 finite numbers, got {self.x0}")
+        self.bridge_config()  # validates the firmware's share
+
+    def bridge_config(self) -> BridgeConfig:
+        """The bridge firmware's settings for this car."""
+        return BridgeConfig(
+            telemetry_hz=self.telemetry_hz,
+            watchdog_ms=self.watchdog_ms,
+            vesc_timeout_ms=self.command_timeout_ms,
+            controller_id=self.controller_id,
+        )
 
 
 @dataclass(frozen=True)
@@ -101,7 +121,7 @@ class FaultPlan:
 
 @dataclass
 class EmulatorStats:
-    """What the emulated firmware saw and did."""
+    """What the emulated car saw and did: bus counts, VESC commands, faults, the firmware's counters."""
 
     commands: int = 0
     rejected: int = 0
@@ -111,10 +131,19 @@ class EmulatorStats:
     brake_frames: int = 0
     rpm_frames: int = 0
     faults_injected: dict[str, int] = field(default_factory=dict)
+    firmware: dict[str, int] = field(default_factory=dict)
 
 
 class CarEmulator:
     """The emulated car. Send and receive through ``transport``; the world is ``plant``.
+
+    The bridge is the firmware's own C core (:class:`~resdob.firmware_bridge.firmware.BridgeFirmware`):
+    every frame on the bus goes to it, its servo pulse steers the plant, its
+    e-stop relay output gates the motor and its telemetry frames are what the
+    harness receives. Around it, in Python: the VESC (motor commands, its 1000 ms
+    timeout, STATUS/STATUS_5), the sensors (the plant's state as the localisation
+    and IMU would report it) and the fault injection (what a bus or sensor fault
+    does to the frames on the wire).
 
     Args:
         transport: Its end of the bus (its own python-can bus on the shared channel).
@@ -122,6 +151,9 @@ class CarEmulator:
         clock: Time source (a shared ManualClock when stepped).
         config: Rates and start state.
         faults: Faults to inject.
+
+    Raises:
+        FirmwareUnavailable: The firmware's host library is missing and cannot be built.
     """
 
     name = "emulator"
@@ -140,19 +172,20 @@ class CarEmulator:
         self.config = config or EmulatorConfig()
         self.faults = faults or FaultPlan()
         self.codec = Codec(controller_id=self.config.controller_id, accept=HOST_TX)
-        self.stats = EmulatorStats()
+        self._stats = EmulatorStats()
         self._t0 = clock.now_ns()
         self._t = self._t0
+        self.firmware = BridgeFirmware(self.config.bridge_config(), self._t0)
         self.plant.reset(np.asarray(self.config.x0, dtype=np.float64), self._t0)
         self._period = seconds_to_ns(1.0 / self.config.telemetry_hz)
         self._dt = max(1, round(self.config.physics_dt_ms * MS))
-        self._next_tel = self._t0
-        self._counter = 0
+        self._vesc_timeout = round(self.config.command_timeout_ms * MS)
+        self._position_lsb = float(self.codec.message("SERVO_CMD").get_signal_by_name("position").scale)
+        self._estop_id = self.codec.bus_id("ESTOP")
+        self._pose_id = self.codec.bus_id("POSE")
         self._speed_cmd = 0.0
-        self._steer = 0.0
         self._braking = False
         self._last_motor_cmd: TimeNs | None = None
-        self._estop = False
         self._estop_pressed = False
         self._flooded = False
         self._tach = 0.0
@@ -163,17 +196,23 @@ class CarEmulator:
         self.error: BaseException | None = None
         self.lock = threading.Lock()
 
-    # --- firmware behaviour -------------------------------------------------------------
+    # --- what the bus and the world see -----------------------------------------------------
     @property
     def mode(self) -> str:
-        """``idle``, ``driving``, ``timeout`` (motor cut by the VESC timeout) or ``estop``."""
-        if self._estop:
-            return "estop"
-        if self._last_motor_cmd is None:
-            return "idle"
-        if self._t - self._last_motor_cmd > self.config.command_timeout_ms * MS:
-            return "timeout"
-        return "driving"
+        """The firmware's CAR_HEARTBEAT mode: ``idle``, ``driving``, ``timeout`` or ``estop``.
+
+        ``timeout`` is the VESC's motor timeout (mirrored by the bridge) or the
+        bridge's own command watchdog, which also latches the e-stop.
+        """
+        return self.firmware.mode(self._t)
+
+    @property
+    def stats(self) -> EmulatorStats:
+        """What the car saw and did (the firmware's counters refreshed on each read)."""
+        fw = self.firmware.stats()
+        self._stats.estops = fw["estop_latches"]
+        self._stats.firmware = fw
+        return self._stats
 
     @property
     def state(self) -> FloatArray:
@@ -183,68 +222,73 @@ class CarEmulator:
 
     @property
     def estopped(self) -> bool:
-        """Whether the e-stop is latched."""
-        return self._estop
+        """Whether the firmware's e-stop is latched."""
+        return self.firmware.estopped
+
+    @property
+    def servo_position(self) -> float:
+        """The servo's position (0–1) for the firmware's pulse: 1.0–2.0 ms, resolved in protocol LSBs."""
+        counts = (self.firmware.servo_pulse_ns - SERVO_PULSE_MIN_NS) * 10_000 // SERVO_PULSE_SPAN_NS
+        return counts * self._position_lsb
 
     def _rel(self, t_ns: TimeNs) -> TimeNs:
         return t_ns - self._t0
 
     def poll(self) -> int:
-        """Read and obey every command waiting on the bus; returns how many were accepted."""
+        """Hand every frame waiting on the bus to the firmware and the VESC; returns how many the firmware accepted."""
         accepted = 0
         while True:
             frame = self.transport.recv(0.0)
             if frame is None:
                 return accepted
-            try:
-                dec = self.codec.decode(frame)
-            except FrameRejected:
-                self.stats.rejected += 1
+            if self.firmware.receive(frame) is not None:
+                self._stats.rejected += 1
                 continue
             accepted += 1
-            self.stats.commands += 1
-            if dec.name == "VESC_SET_RPM":
-                self.stats.rpm_frames += 1
-                self._speed_cmd = dec["erpm"] / ERPM_PER_MPS
-                self._braking = False
-                self._last_motor_cmd = frame.t_ns
-            elif dec.name == "VESC_SET_CURRENT_BRAKE":
-                self.stats.brake_frames += 1
-                self._speed_cmd = 0.0
-                self._braking = True
-                self._last_motor_cmd = frame.t_ns
-            elif dec.name == "SERVO_CMD":
-                self._steer = servo_to_steering(dec["position"])
-            elif dec.name == "ESTOP":
-                if dec["engaged"] >= 1:
-                    if not self._estop:
-                        self.stats.estops += 1
-                    self._estop = True
-                elif not self._estop_pressed:
-                    self._estop = False
+            self._stats.commands += 1
+            self._vesc_receive(frame)
+
+    def _vesc_receive(self, frame: CanFrame) -> None:
+        """The VESC on the same bus: it obeys its own two commands and ignores the rest."""
+        if not frame.is_extended_id:
+            return
+        try:
+            dec = self.codec.decode(frame)
+        except FrameRejected:
+            return
+        if dec.name == "VESC_SET_RPM":
+            self._stats.rpm_frames += 1
+            self._speed_cmd = dec["erpm"] / ERPM_PER_MPS
+            self._braking = False
+            self._last_motor_cmd = frame.t_ns
+        elif dec.name == "VESC_SET_CURRENT_BRAKE":
+            self._stats.brake_frames += 1
+            self._speed_cmd = 0.0
+            self._braking = True
+            self._last_motor_cmd = frame.t_ns
+
+    def _motor_driving(self) -> bool:
+        """VESC within its timeout, not braking, and the bridge's e-stop relay closed."""
+        vesc_on = self._last_motor_cmd is not None and self._t - self._last_motor_cmd <= self._vesc_timeout
+        return vesc_on and not self._braking and self.firmware.motor_enabled
 
     def _control(self) -> FloatArray:
-        if self.mode == "driving" and not self._braking:
-            return np.array([self._speed_cmd, math.tan(self._steer)])
-        return np.array([0.0, math.tan(self._steer)])
+        tan_d = math.tan(servo_to_steering(self.servo_position))
+        return np.array([self._speed_cmd if self._motor_driving() else 0.0, tan_d])
 
     def advance_to(self, t_ns: TimeNs) -> None:
-        """Integrate the plant up to ``t_ns`` and send the telemetry due on the way."""
+        """Integrate the plant up to ``t_ns``, running the firmware's main loop at every physics step."""
         while self._t < t_ns:
-            if self._next_tel <= self._t:
-                self._send_telemetry(self._t)
-                self._next_tel += self._period
-            dt = min(self._dt, t_ns - self._t, max(1, self._next_tel - self._t))
+            self._tick(self._t)
+            dt = min(self._dt, t_ns - self._t, max(1, self.firmware.next_telemetry_ns - self._t))
             before = self.mode
             with self.lock:
                 self.plant.step(self._control(), dt)
             self._t += dt
             if before == "driving" and self.mode == "timeout":
-                self.stats.timeouts += 1
+                self._stats.timeouts += 1
             self._release_delayed(self._t)
-        if self._next_tel <= self._t:
-            self._send_telemetry(self._t)
-            self._next_tel += self._period
+        self._tick(self._t)
         self._release_delayed(self._t)
 
     def _release_delayed(self, t_ns: TimeNs) -> None:
@@ -253,80 +297,84 @@ class CarEmulator:
             self.transport.send(frame.with_time(t_ns))
 
     def _inject(self, what: str) -> None:
-        self.stats.faults_injected[what] = self.stats.faults_injected.get(what, 0) + 1
+        self._stats.faults_injected[what] = self._stats.faults_injected.get(what, 0) + 1
 
-    def _send_telemetry(self, t_ns: TimeNs) -> None:
+    def _tick(self, t_ns: TimeNs) -> None:
+        """One pass of the firmware's main loop at ``t_ns``, with the sensors and faults around it."""
         rel = self._rel(t_ns)
         f = self.faults
+        fw = self.firmware
         if f.estop_at_s >= 0 and rel >= seconds_to_ns(f.estop_at_s) and not self._estop_pressed:
             self._estop_pressed = True
-            self._estop = True
-            self.stats.estops += 1
             self._inject("estop")
-            self.transport.send(
-                encode_estop(
-                    self.codec, engaged=True, source="car", reason="operator", counter=self._counter, t_ns=t_ns
-                )
-            )
-        if f.flood_at_s >= 0 and rel >= seconds_to_ns(f.flood_at_s) and not self._flooded:
-            self._flooded = True
-            self._inject("flood")
-            for k in range(f.flood_frames):
-                self.transport.send(CanFrame(0x7F0, bytes([k & 0xFF]), False, t_ns))
+            fw.set_estop_button(t_ns, True)
+        due = fw.next_telemetry_ns <= t_ns
+        vesc: list[CanFrame] = []
+        if due:
+            self._send_now(fw.transmit(t_ns))  # an e-stop announced before this tick's telemetry
+            if f.flood_at_s >= 0 and rel >= seconds_to_ns(f.flood_at_s) and not self._flooded:
+                self._flooded = True
+                self._inject("flood")
+                for k in range(f.flood_frames):
+                    self.transport.send(CanFrame(0x7F0, bytes([k & 0xFF]), False, t_ns))
+            vesc = self._sample(t_ns, dropped=f.active("dropout_s", rel))
+        fw.tick(t_ns)
+        out = fw.transmit(t_ns)
+        self._send_now([fr for fr in out if fr.arbitration_id == self._estop_id])
+        if due:
+            self._send_telemetry(t_ns, vesc + [fr for fr in out if fr.arbitration_id != self._estop_id])
+
+    def _send_now(self, frames: list[CanFrame]) -> None:
+        for fr in frames:
+            self.transport.send(fr)
+
+    def _send_telemetry(self, t_ns: TimeNs, frames: list[CanFrame]) -> None:
+        rel = self._rel(t_ns)
+        f = self.faults
         if f.active("dropout_s", rel):
             self._inject("dropout")
             return
-        frames = self._telemetry_frames(t_ns, nan_yaw=f.active("nan_yaw_s", rel))
         if f.active("wrong_dlc_s", rel):
             self._inject("wrong_dlc")
             frames = [
-                CanFrame(fr.arbitration_id, fr.data[:-1], False, t_ns) if i == 4 else fr for i, fr in enumerate(frames)
+                CanFrame(fr.arbitration_id, fr.data[:-1], False, t_ns) if fr.arbitration_id == self._pose_id else fr
+                for fr in frames
             ]
         if f.active("unknown_id_s", rel):
             self._inject("unknown_id")
             frames.append(CanFrame(0x5A5, bytes(8), False, t_ns))
-        self._counter = (self._counter + 1) & 0xFF
         if f.active("delay_s", rel) and f.delay_ms > 0:
             self._inject("delay")
             due = t_ns + round(f.delay_ms * MS)
             self._delayed.extend((due, fr) for fr in frames)
             return
-        for fr in frames:
-            self.transport.send(fr)
-        self.stats.telemetry_sent += 1
+        self._send_now(frames)
+        self._stats.telemetry_sent += 1
 
-    def _telemetry_frames(self, t_ns: TimeNs, *, nan_yaw: bool) -> list[CanFrame]:
+    def _sample(self, t_ns: TimeNs, *, dropped: bool) -> list[CanFrame]:
+        """Hand the sensors' samples to the firmware; returns the VESC's own STATUS frames."""
         x = np.asarray(self.plant.state, dtype=np.float64)
         px, py, th, vx, vy, om = (float(v) for v in x)
-        th = math.atan2(math.sin(th), math.cos(th))
-        c = self.codec
+        nan_yaw = self.faults.active("nan_yaw_s", self._rel(t_ns))
+        if nan_yaw and not dropped:
+            self._inject("nan_yaw")
         period_s = self._period / 1e9
-        erpm = round(ERPM_PER_MPS * vx)
-        self._tach += erpm * period_s / 60.0 * 3.0  # 3 tachometer counts per electrical revolution (VESC)
         accel = (vx - self._prev_vx) / period_s
         self._prev_vx = vx
+        fw = self.firmware
+        fw.set_pose(t_ns, px, py, math.atan2(math.sin(th), math.cos(th)))
+        fw.set_twist(t_ns, vx, vy, om)
+        fw.set_imu(t_ns, math.nan if nan_yaw else om, accel)
+        c = self.codec
+        erpm = round(ERPM_PER_MPS * vx)
+        self._tach += erpm * period_s / 60.0 * 3.0  # 3 tachometer counts per electrical revolution (VESC)
         duty = max(-1.0, min(1.0, vx / 20.0))
-        current = max(-3276.8, min(3276.7, 2.0 * (self._speed_cmd - vx) if self.mode == "driving" else 0.0))
-        ctr = self._counter
-        if nan_yaw:
-            self._inject("nan_yaw")
+        driving = self.mode == "driving"
+        current = max(-3276.8, min(3276.7, 2.0 * (self._speed_cmd - vx) if driving else 0.0))
         return [
             c.encode("VESC_STATUS", {"erpm": erpm, "current": current, "duty": duty}, t_ns),
             c.encode(
                 "VESC_STATUS_5", {"tachometer": round(self._tach), "v_in": self.config.battery_v, "reserved": 0}, t_ns
-            ),
-            encode_car_heartbeat(c, ctr, self.mode, t_ns),
-            c.encode(
-                "IMU",
-                {"yaw_rate": math.nan if nan_yaw else _clip(om, 50.0), "accel_x": _clip(accel, 327.0), "counter": ctr},
-                t_ns,
-                allow_invalid=nan_yaw,
-            ),
-            c.encode("POSE", {"x": _clip(px, 32.0), "y": _clip(py, 32.0), "theta": th, "counter": ctr}, t_ns),
-            c.encode(
-                "TWIST",
-                {"v_x": _clip(vx, 32.0), "v_y": _clip(vy, 32.0), "omega": _clip(om, 32.0), "counter": ctr},
-                t_ns,
             ),
         ]
 
@@ -345,7 +393,7 @@ class CarEmulator:
                 self.poll()
                 now = self.clock.now_ns()
                 self.advance_to(now)
-                wake = min(self._next_tel, now + self._dt)
+                wake = min(self.firmware.next_telemetry_ns, now + self._dt)
                 delay = (wake - self.clock.now_ns()) / 1e9
                 if delay > 0:
                     time.sleep(min(delay, 0.002))
@@ -361,7 +409,3 @@ class CarEmulator:
         if self.error is not None:
             err, self.error = self.error, None
             raise err
-
-
-def _clip(v: float, lim: float) -> float:
-    return max(-lim, min(lim, v)) if math.isfinite(v) else 0.0
