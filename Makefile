@@ -11,7 +11,9 @@ PYTEST_ARGS ?=
 # stalls badly when the cores are busy).
 THREADS := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-.PHONY: setup run test test-slow lint typecheck imports pytest replay clean
+FIRMWARE := firmware_bridge/firmware
+
+.PHONY: setup run test test-slow lint typecheck imports pytest replay clean firmware firmware-test firmware-cross
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,8 +30,20 @@ setup: $(STAMP)
 run: setup
 	$(THREADS) $(BIN)/resdob train --out runs/make-run --overwrite
 
-## Quality gates + the test suite (slow tests excluded).
-test: setup lint typecheck imports pytest replay
+## Quality gates + the bridge firmware (host library, C unit tests, cross build) + the test suite (slow tests excluded).
+test: setup lint typecheck imports firmware-test firmware-cross pytest replay
+
+## The bridge firmware's host library: the emulator's car side (no venv needed).
+firmware:
+	$(MAKE) -s -C $(FIRMWARE) host
+
+## The firmware core's C unit tests.
+firmware-test: firmware
+	$(MAKE) -s -C $(FIRMWARE) test
+
+## Cross build for the board (STM32G431; needs arm-none-eabi-gcc, which .ci/run installs).
+firmware-cross:
+	$(MAKE) -s -C $(FIRMWARE) cross
 
 lint: setup
 	$(BIN)/ruff check .
@@ -41,11 +55,11 @@ typecheck: setup
 imports: setup
 	$(BIN)/lint-imports --no-cache
 
-pytest: setup
+pytest: setup firmware
 	$(THREADS) HYPOTHESIS_PROFILE=$${HYPOTHESIS_PROFILE:-ci} $(BIN)/python -m pytest -n 2 -m "not slow" --durations=15 $(PYTEST_ARGS)
 
 ## Replay the logged emulated-car runs in ci/logs and check the safety properties.
-replay: setup
+replay: setup firmware
 	@for f in ci/logs/*.mcap; do echo "replay --check $$f"; $(BIN)/resdob hil replay "$$f" --check > /dev/null || exit 1; done
 
 ## Tests marked slow (CI runs them when its time budget allows).
@@ -54,4 +68,4 @@ test-slow: setup
 	  rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests are marked slow"; else exit $$rc; fi
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis build *.egg-info
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis build *.egg-info $(FIRMWARE)/build
