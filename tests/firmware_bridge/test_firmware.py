@@ -380,3 +380,42 @@ def test_missing_library_named_in_the_environment_is_a_clear_error(monkeypatch, 
     finally:
         monkeypatch.delenv(LIBRARY_ENV)
         load_library.cache_clear()
+
+
+def _copy_firmware(tmp_path: Path) -> Path:
+    import shutil
+
+    dst = tmp_path / "firmware"
+    shutil.copytree(FIRMWARE_DIR / "core", dst / "core")
+    shutil.copy(FIRMWARE_DIR / "Makefile", dst / "Makefile")
+    return dst
+
+
+def test_library_is_built_on_first_use(monkeypatch, tmp_path: Path) -> None:
+    from resdob.firmware_bridge import firmware
+
+    fresh = _copy_firmware(tmp_path)
+    monkeypatch.setattr(firmware, "FIRMWARE_DIR", fresh)
+    monkeypatch.delenv(LIBRARY_ENV, raising=False)
+    load_library.cache_clear()
+    try:
+        assert not firmware.library_path().exists()
+        BridgeFirmware()
+        assert firmware.library_path() == fresh / "build" / "host" / "libresdob_bridge.so"
+        assert firmware.library_path().is_file() and not firmware._stale(firmware.library_path())
+    finally:
+        load_library.cache_clear()
+
+
+def test_without_a_compiler_the_error_says_what_to_do(monkeypatch, tmp_path: Path) -> None:
+    from resdob.firmware_bridge import firmware
+
+    monkeypatch.setattr(firmware, "FIRMWARE_DIR", _copy_firmware(tmp_path))
+    monkeypatch.delenv(LIBRARY_ENV, raising=False)
+    monkeypatch.setenv("CC", "no-such-cc")
+    load_library.cache_clear()
+    try:
+        with pytest.raises(FirmwareUnavailable, match="make firmware"):
+            BridgeFirmware()
+    finally:
+        load_library.cache_clear()
