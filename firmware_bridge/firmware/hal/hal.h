@@ -17,7 +17,8 @@ int64_t hal_now_ns(void);
 bool hal_can_recv(bridge_frame_t *f);
 /* Queue a frame for sending; false when the transmit FIFO is full (try again next pass). */
 bool hal_can_send(const bridge_frame_t *f);
-/* Frames the receive path lost to a full FIFO or ring (counted, never silent). */
+/* Frames the receive path lost to a full FIFO or ring (for a debugger; a lost SERVO_CMD
+ * stream ends in the command watchdog anyway). */
 uint32_t hal_can_rx_lost(void);
 /* Servo PWM pulse width (ns) in a 20 ms frame. */
 void hal_servo_set_pulse_ns(uint32_t pulse_ns);
