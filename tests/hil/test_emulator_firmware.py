@@ -6,6 +6,8 @@ counted. Everything runs lock-step on one ManualClock (no sleeps, no wall time).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from resdob.dynamics import F110Plant
@@ -139,3 +141,38 @@ def test_missing_library_is_one_clear_cli_error(monkeypatch, tmp_path, capsys) -
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1
     assert LIBRARY_ENV in err[0] and "make firmware" in err[0]
+
+
+@pytest.mark.parametrize("name", ["faults_dob_cbf", "dropout_res_dob_cbf"])
+def test_ci_logs_hold_what_the_firmware_sends(name: str, tmp_path) -> None:
+    """Rerun the start of a CI log's session: the car's frames the harness received are byte-identical.
+
+    Fails when the firmware (or the emulator around it) changes what goes on the
+    bus without ci/generate_logs.sh being rerun.
+    """
+    from resdob.core import config_from_dict
+    from resdob.hil.harness import HarnessConfig
+    from resdob.hil.log import read_log
+    from resdob.hil.methods import MethodConfig, WorldConfig
+    from resdob.hil.session import SessionSpec, run_session
+
+    log = read_log(Path(__file__).parents[2] / "ci" / "logs" / f"{name}.mcap")
+    seconds = 7.0  # through the first faults of both logs (wrong DLC at 2 s, dropout at 6 s)
+    spec = SessionSpec(
+        method=config_from_dict(MethodConfig, log.meta("method_config")),
+        harness=config_from_dict(HarnessConfig, log.meta("harness_config")),
+        emulator=config_from_dict(EmulatorConfig, log.meta("emulator_config")),
+        world=config_from_dict(WorldConfig, log.meta("world_config")),
+        faults=config_from_dict(FaultPlan, log.meta("faults")),
+        duration_s=seconds,
+    )
+    rerun = tmp_path / "rerun.mcap"
+    run_session(spec, rerun)
+
+    def rx(data) -> list[tuple[int, int, str]]:
+        out = [(m.data["t_ns"], m.data["id"], m.data["data"]) for m in data.messages("/can/rx")]
+        return [r for r in out if r[0] < seconds * 1e9]
+
+    logged, now = rx(log), rx(read_log(rerun))
+    assert len(logged) > 1000
+    assert now == logged
