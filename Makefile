@@ -59,7 +59,7 @@ pytest: setup firmware
 	$(THREADS) HYPOTHESIS_PROFILE=$${HYPOTHESIS_PROFILE:-ci} $(BIN)/python -m pytest -n 2 -m "not slow" --durations=15 $(PYTEST_ARGS)
 
 ## Replay the logged emulated-car runs in ci/logs and check the safety properties.
-replay: setup firmware
+replay: setup
 	@for f in ci/logs/*.mcap; do echo "replay --check $$f"; $(BIN)/resdob hil replay "$$f" --check > /dev/null || exit 1; done
 
 ## Tests marked slow (CI runs them when its time budget allows).
