@@ -153,14 +153,15 @@ def test_ci_logs_hold_what_the_firmware_sends(name: str, tmp_path) -> None:
     from resdob.core import config_from_dict
     from resdob.hil.harness import HarnessConfig
     from resdob.hil.log import read_log
-    from resdob.hil.methods import MethodConfig, WorldConfig
+    from resdob.hil.methods import WorldConfig, method_config_from_dict
     from resdob.hil.session import SessionSpec, run_session
 
     log = read_log(Path(__file__).parents[2] / "ci" / "logs" / f"{name}.mcap")
     seconds = 7.0  # through the first faults of both logs (wrong DLC at 2 s, dropout at 6 s)
+    harness = config_from_dict(HarnessConfig, log.meta("harness_config"))
     spec = SessionSpec(
-        method=config_from_dict(MethodConfig, log.meta("method_config")),
-        harness=config_from_dict(HarnessConfig, log.meta("harness_config")),
+        method=method_config_from_dict(log.meta("method_config"), harness.period_ns),
+        harness=harness,
         emulator=config_from_dict(EmulatorConfig, log.meta("emulator_config")),
         world=config_from_dict(WorldConfig, log.meta("world_config")),
         faults=config_from_dict(FaultPlan, log.meta("faults")),
