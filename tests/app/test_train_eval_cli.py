@@ -80,6 +80,24 @@ def test_existing_run_needs_resume_and_resume_rejects_other_flags(tmp_path, caps
     capsys.readouterr()
 
 
+def test_a_tampered_checkpoint_never_runs_through_eval_or_resume(tmp_path, capsys):
+    """eval, eval --checkpoint and train --resume refuse a checkpoint with a code payload before it runs."""
+    from tests.learning.test_checkpoint import write_tampered_checkpoint
+
+    out = tmp_path / "r"
+    assert main(["train", "--out", str(out), "--method", "ppo-lag", *TINY]) == 0
+    marker = tmp_path / "payload-ran"
+    write_tampered_checkpoint(out / "last.pt", marker)
+    write_tampered_checkpoint(tmp_path / "other.pt", marker)
+    capsys.readouterr()
+    assert main(["eval", str(out), "--episodes", "1"]) == 2
+    assert main(["eval", str(out), "--episodes", "1", "--checkpoint", str(tmp_path / "other.pt")]) == 2
+    assert main(["train", "--out", str(out), "--resume", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("refused: it names code outside the checkpoint allow-list") == 3, err
+    assert not marker.exists()
+
+
 def test_ctrl_c_saves_checkpoint_and_resume_continues(tmp_path):
     """A real SIGINT to ``resdob train``: exit 130, last.pt at an epoch boundary, --resume finishes the run."""
     import os

@@ -67,3 +67,14 @@ def test_run_with_a_checkpoint_policy_trains_on_the_car(policy_checkpoint, capsy
     assert "no such file" in capsys.readouterr().err
     assert main(["hil", "run", "--emulate", "--duration", "1", "--train"]) == 2
     assert "needs a learnt policy" in capsys.readouterr().err
+
+
+def test_a_tampered_policy_checkpoint_never_runs_on_the_car(tmp_path, capsys) -> None:
+    """``--policy checkpoint:`` refuses a payload checkpoint before the bus opens, armed or not."""
+    from tests.learning.test_checkpoint import write_tampered_checkpoint
+
+    marker = tmp_path / "payload-ran"
+    evil = write_tampered_checkpoint(tmp_path / "evil.pt", marker)
+    assert main(["hil", "run", "--emulate", "--duration", "1", "--policy", f"checkpoint:{evil}"]) == 2
+    assert "refused: it names code outside the checkpoint allow-list" in capsys.readouterr().err
+    assert not marker.exists()

@@ -8,10 +8,12 @@ the training loop and the harness.
 from __future__ import annotations
 
 import os
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from resdob.core import ResdobError, config_from_dict, config_to_dict
@@ -29,17 +31,39 @@ def save_checkpoint(state: dict[str, Any], path: Path) -> None:
     os.replace(tmp, path)
 
 
+def _allowed_globals() -> list[Any]:
+    """What a checkpoint may name besides tensors and plain data: numpy arrays (the observation
+    statistics and the residual's NumPy weights), and nothing that can run code."""
+    reconstruct = np.zeros(1).__reduce__()[0]  # numpy's array reconstructor, wherever this numpy keeps it
+    dtypes = [type(np.dtype(t)) for t in (np.float64, np.float32, np.int64, np.int32, np.uint64, np.bool_)]
+    return [reconstruct, np.ndarray, np.dtype, *dtypes]
+
+
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Read a checkpoint written by :func:`save_checkpoint` (our own files: full unpickling).
+    """Read a checkpoint written by :func:`save_checkpoint`.
+
+    The file is unpickled with ``torch.load(weights_only=True)`` and the allow-list of
+    :func:`_allowed_globals`: a checkpoint is data from disk (copied between machines, onto
+    the car), so a file naming any other callable is refused before anything in it runs.
 
     Raises:
-        ResdobError: No file, an unreadable (truncated, not torch) file, or not a resdob checkpoint.
+        ResdobError: No file, an unreadable (truncated, not torch) file, a file that names code
+            outside the allow-list, or not a resdob checkpoint.
     """
     p = Path(path)
     if not p.is_file():
         raise ResdobError(f"checkpoint {p}: no such file")
     try:
-        state = torch.load(p, weights_only=False)
+        with torch.serialization.safe_globals(_allowed_globals()):
+            state = torch.load(p, weights_only=True, map_location="cpu")
+    except pickle.UnpicklingError as err:
+        named = next((ln.strip() for ln in str(err).splitlines() if "GLOBAL" in ln or "global" in ln), None)
+        if named is None:
+            raise ResdobError(f"checkpoint {p} is unreadable (truncated or not a torch file): {err}") from err
+        raise ResdobError(
+            f"checkpoint {p} refused: it names code outside the checkpoint allow-list ({named}); "
+            "only tensors, numpy arrays and plain data are loaded"
+        ) from err
     except Exception as err:
         raise ResdobError(f"checkpoint {p} is unreadable (truncated or not a torch file): {err}") from err
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
