@@ -99,39 +99,53 @@ def test_a_tampered_checkpoint_never_runs_through_eval_or_resume(tmp_path, capsy
 
 
 def test_ctrl_c_saves_checkpoint_and_resume_continues(tmp_path):
-    """A real SIGINT to ``resdob train``: exit 130, last.pt at an epoch boundary, --resume finishes the run."""
+    """A real SIGINT to ``resdob train``: exit 130, last.pt at an epoch boundary, --resume finishes the run.
+
+    The run is far longer than the test (10⁷ steps) and the signal is sent once the
+    program has reported its first finished epoch on stdout, so the signal always
+    lands mid-run, however fast or loaded the machine is.
+    """
     import os
     import signal
     import subprocess
     import sys
-    import time
+    import threading
 
-    import torch
+    from resdob.learning import load_checkpoint
 
     out = tmp_path / "run"
-    args = [sys.executable, "-m", "resdob", "train", "--out", str(out), "--method", "res-cbf", *TINY, "--steps", "8000"]
+    args = [sys.executable, "-m", "resdob", "train", "--out", str(out), "--method", "res-cbf", *TINY]
+    args += ["--steps", "10000000"]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    first_epoch = threading.Event()
+
+    def reader() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("epoch"):
+                first_epoch.set()
+        first_epoch.set()  # EOF
+
+    threading.Thread(target=reader, daemon=True).start()
     try:
-        deadline = time.monotonic() + 90
-        while not (out / "last.pt").exists() and time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.2)
-        assert (out / "last.pt").exists(), proc.stderr.read() if proc.poll() is not None else "no checkpoint"
-        time.sleep(0.3)
+        assert first_epoch.wait(300) and any(ln.startswith("epoch") for ln in lines), proc.stderr.read()
         proc.send_signal(signal.SIGINT)
-        stdout, _ = proc.communicate(timeout=60)
+        proc.wait(timeout=120)
     finally:
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130
-    summary = json.loads(stdout.strip().splitlines()[-1])
+    summary = json.loads(lines[-1])
     assert summary["interrupted"] is True
-    epoch = torch.load(out / "last.pt", weights_only=False)["epoch"]
+    epoch = load_checkpoint(out / "last.pt")["epoch"]
     assert epoch == summary["epochs"] >= 1
     assert len((out / "metrics.csv").read_text().splitlines()) == epoch + 1
     from resdob.app.cli import main
 
     assert main(["train", "--out", str(out), "--resume", "--steps", str(80 * (epoch + 1)), "--no-progress"]) == 0
-    assert torch.load(out / "last.pt", weights_only=False)["epoch"] == epoch + 1
+    assert load_checkpoint(out / "last.pt")["epoch"] == epoch + 1
 
 
 def test_train_with_the_progress_bar(tmp_path, capsys):

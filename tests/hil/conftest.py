@@ -6,7 +6,7 @@ import itertools
 import math
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,11 +23,12 @@ from resdob.core import (
     TimeNs,
 )
 from resdob.dynamics import F110Nominal, F110Plant
+from resdob.firmware_bridge import CanFrame
 from resdob.hil.emulator import CarEmulator, EmulatorConfig, FaultPlan
-from resdob.hil.harness import Harness, HarnessConfig, Method
+from resdob.hil.harness import Harness, HarnessConfig, LoopReport, Method, StepOutcome, run_realtime
 from resdob.hil.log import McapRecorder
 from resdob.hil.task import CommutePolicy, CommuteTask
-from resdob.hil.transport import CanBusTransport
+from resdob.hil.transport import CanBusTransport, Transport
 from resdob.sim import arena
 
 _counter = itertools.count()
@@ -71,11 +72,19 @@ class ClipFilter:
     robot_radius: float = 0.2
     seen: list[FloatArray] = field(default_factory=list)
     explode_at: int = -1
+    infeasible_at: set[int] = field(default_factory=set)
+    """Calls (0-based) that report an infeasible QP (and a box-edge action, as a relaxed QP might)."""
+    slow_at: dict[int, tuple[ManualClock, int]] = field(default_factory=dict)
+    """Calls that take this long (ns) on that clock."""
 
     def filter(self, x: FloatArray, u_nominal: FloatArray, context: SafetyContext) -> FilterResult:
         self.seen.append(np.array(x))
-        if len(self.seen) - 1 == self.explode_at:
+        call = len(self.seen) - 1
+        if call == self.explode_at:
             raise RuntimeError("solver crashed")
+        if call in self.slow_at:
+            clock, dt = self.slow_at[call]
+            clock.advance(dt)
         b = self.model.control_bounds
         h = []
         for s in context.specs:
@@ -85,11 +94,14 @@ class ClipFilter:
                 h.append(s.normal[0] * x[0] + s.normal[1] * x[1] - s.offset - self.robot_radius)
         bad = not (np.all(np.isfinite(x)) and np.all(np.isfinite(u_nominal)))
         u = np.zeros(2) if bad else b.clip(np.asarray(u_nominal, float))
+        infeasible = call in self.infeasible_at
+        if infeasible:
+            u = np.array([b.upper_array[0], 0.0])
         return FilterResult(
             u=u,
             u_nominal=np.asarray(u_nominal, float),
-            feasible=not bad,
-            slack=0.0,
+            feasible=not (bad or infeasible),
+            slack=0.5 if infeasible else 0.0,
             active=(),
             barriers=np.asarray(h),
             iterations=0,
@@ -97,6 +109,55 @@ class ClipFilter:
             solver="clip",
             fallback="non-finite input" if bad else None,
         )
+
+
+class ScriptedBus(Transport):
+    """A virtual bus whose incoming frames are queued by the test (stamped when read); sent frames are kept."""
+
+    is_virtual = True
+
+    def __init__(self, clock: ManualClock) -> None:
+        super().__init__(clock)
+        self.inbox: list[CanFrame] = []
+        self.sent: list[CanFrame] = []
+
+    @property
+    def name(self) -> str:
+        return "scripted"
+
+    def _send(self, frame: CanFrame) -> None:
+        self.sent.append(frame)
+
+    def _recv(self, timeout_s: float) -> CanFrame | None:
+        return self.inbox.pop(0) if self.inbox else None
+
+
+class SilentBus(Transport):
+    """A bus that never delivers a frame and must never be sent on; ``is_virtual`` is whatever it is given."""
+
+    def __init__(self, is_virtual: object) -> None:
+        super().__init__(ManualClock(0))
+        self._virtual = is_virtual
+
+    @property
+    def is_virtual(self) -> bool:
+        return self._virtual  # type: ignore[return-value]  # a test may hand in a non-bool
+
+    @property
+    def name(self) -> str:
+        return "can:socketcan:can0"
+
+    def _send(self, frame: CanFrame) -> None:
+        raise AssertionError("must never send")
+
+    def _recv(self, timeout_s: float) -> CanFrame | None:
+        return None
+
+
+class TimedScriptedBus(ScriptedBus):
+    """A :class:`ScriptedBus` whose queued frames keep their own ``t_ns`` (as python-can's timestamps are kept)."""
+
+    bus_timestamps = True
 
 
 @dataclass
@@ -118,6 +179,32 @@ class Rig:
         outs: list = []
         run_lockstep(self.harness, self.emulator, self.clock, int(seconds * 1e9), on_step=outs.append)
         return outs
+
+    def run_realtime(self, seconds: float, after_step: Callable[[StepOutcome], None] | None = None) -> LoopReport:
+        """``run_realtime`` on the ManualClock, whose ``sleep`` advances clock and emulator: no wall time.
+
+        ``after_step`` sees each outcome once the emulator took its commands; it may advance
+        the clock to make that period slow.
+        """
+        real_step = self.harness.step
+
+        def step() -> StepOutcome:
+            out = real_step()
+            self.emulator.poll()
+            if after_step is not None:
+                after_step(out)
+            return out
+
+        def sleep(seconds: float) -> None:
+            self.clock.advance(max(1000, int(seconds * 1e9)))
+            self.emulator.advance_to(self.clock.now_ns())
+
+        self.harness.step = step  # type: ignore[method-assign]
+        self.emulator.advance_to(self.clock.now_ns())
+        try:
+            return run_realtime(self.harness, int(seconds * 1e9), sleep=sleep)
+        finally:
+            del self.harness.step
 
 
 def make_rig(

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from resdob.app.cli import main
 from resdob.hil.log import read_log
 
@@ -78,3 +80,77 @@ def test_a_tampered_policy_checkpoint_never_runs_on_the_car(tmp_path, capsys) ->
     assert main(["hil", "run", "--emulate", "--duration", "1", "--policy", f"checkpoint:{evil}"]) == 2
     assert "refused: it names code outside the checkpoint allow-list" in capsys.readouterr().err
     assert not marker.exists()
+
+
+def _start_and_wait_for(args: list[str], line: str, timeout_s: float = 180.0):
+    """Start ``python -m resdob ARGS`` and return once it prints ``line`` (an event it reports, not a sleep)."""
+    import subprocess
+    import sys
+    import threading
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "resdob", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    seen = threading.Event()
+    lines: list[str] = []
+
+    def reader() -> None:
+        assert proc.stdout is not None
+        for ln in proc.stdout:
+            lines.append(ln)
+            if line in ln:
+                seen.set()
+        seen.set()  # EOF: the process ended without printing it
+
+    thread = threading.Thread(target=reader, daemon=True)
+    thread.start()
+    if not seen.wait(timeout_s) or not any(line in ln for ln in lines):
+        proc.kill()
+        proc.wait(timeout=30)
+        err = proc.stderr.read() if proc.stderr is not None else ""
+        raise AssertionError(f"never printed {line!r}; stdout {lines[-5:]}, stderr {err[-2000:]}")
+    return proc, lines, thread
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM", "SIGHUP"])
+def test_a_stop_signal_brakes_sends_estop_and_finishes_the_log(tmp_path, sig: str) -> None:
+    import signal
+
+    from resdob.firmware_bridge import HOST_TX, CanFrame, Codec
+    from resdob.hil.replay import check_log
+
+    path = tmp_path / "sig.mcap"
+    proc, lines, reader = _start_and_wait_for(
+        ["hil", "--json", "run", "--emulate", "--duration", "3600", "--record", str(path)], "loop running"
+    )
+    try:
+        proc.send_signal(getattr(signal, sig))
+        proc.wait(timeout=120)
+        reader.join(timeout=30)  # every line the run printed
+        err = proc.stderr.read() if proc.stderr is not None else ""
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    signum = int(getattr(signal, sig))
+    assert proc.returncode == 128 + signum, err
+    summary = json.loads(lines[-1])
+    assert summary["interrupted"] == sig and summary["exit_code"] == 128 + signum
+    log = read_log(path)  # finished: footer and all
+    assert log.complete
+    shutdown = [m.data for m in log.messages("/hil/events") if m.data["kind"] == "shutdown"]
+    assert [e["detail"] for e in shutdown] == [f"signal {sig}"]
+    car = Codec(accept=HOST_TX)
+    last = [car.decode(CanFrame.from_json(m.data)) for m in log.messages("/can/tx")[-4:]]
+    assert [d.name for d in last] == ["VESC_SET_CURRENT_BRAKE", "SERVO_CMD", "ESTOP", "HOST_HEARTBEAT"]
+    assert last[2]["engaged"] == 1
+    rep = check_log(path)  # the last step is complete: every record it needs is there
+    assert rep.ok, rep.failures
+
+
+def test_a_failed_bus_start_leaves_an_existing_log_intact(tmp_path, capsys) -> None:
+    path = tmp_path / "run.mcap"
+    path.write_bytes(b"yesterday's log")
+    args = ["hil", "run", "--interface", "no-such-interface-xyz", "--channel", "can9", "--arm"]
+    assert main([*args, "--duration", "1", "--record", str(path)]) == 2
+    assert "cannot open CAN interface" in capsys.readouterr().err
+    assert path.read_bytes() == b"yesterday's log" and list(tmp_path.iterdir()) == [path]

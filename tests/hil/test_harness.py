@@ -14,7 +14,7 @@ from resdob.firmware_bridge import CanFrame, Codec
 from resdob.hil.emulator import FaultPlan
 from resdob.hil.harness import Harness, HarnessConfig, Method, NotArmedError
 from resdob.hil.task import CommutePolicy
-from resdob.hil.transport import Transport
+from tests.hil.conftest import SilentBus
 
 PERIOD = 10_000_000
 
@@ -31,26 +31,12 @@ def _name(codec: Codec, frame: CanFrame) -> str:
     return "?"
 
 
-class _RealBus(Transport):
-    is_virtual = False
-
-    @property
-    def name(self) -> str:
-        return "can:socketcan:can0"
-
-    def _send(self, frame: CanFrame) -> None:
-        raise AssertionError("must never send")
-
-    def _recv(self, timeout_s: float) -> CanFrame | None:
-        return None
-
-
 def test_refuses_a_real_bus_without_arm() -> None:
     model = F110Nominal()
     method = Method(policy=CommutePolicy(), model=model, specs=())
     with pytest.raises(NotArmedError, match="--arm"):
-        Harness(_RealBus(), method, ManualClock())
-    Harness(_RealBus(), method, ManualClock(), HarnessConfig(arm=True))  # armed: accepted
+        Harness(SilentBus(False), method, ManualClock())
+    Harness(SilentBus(False), method, ManualClock(), HarnessConfig(arm=True))  # armed: accepted
 
 
 def test_config_validation() -> None:
@@ -147,9 +133,11 @@ def test_flood_of_frames_is_survived_and_counted(rig_factory) -> None:
     )
     outs = rig.run(2.0)
     st = rig.harness.stats
-    assert st.rejected["unknown_id"] == 6000
-    assert st.flood_cycles >= 5
-    # telemetry behind the flood is late: stale watchdog may trip; either way nothing unsafe is sent
+    # every junk frame is accounted for: handled (rejected) or dropped unread as an old backlog
+    assert st.rejected["unknown_id"] + st.dropped_frames == 6000
+    assert st.dropped_frames > 0 and st.flood_cycles >= 1
+    assert any("dropped" in o.events for o in outs)
+    # nothing unsafe is sent while the backlog drains
     for o in outs:
         if o.mode != "driving":
             assert _names(o)[0] == "VESC_SET_CURRENT_BRAKE"
@@ -223,28 +211,14 @@ def test_frames_from_the_wrong_side_are_rejected(rig_factory) -> None:
 
 def test_realtime_loop_counts_missed_deadlines(rig_factory) -> None:
     """run_realtime on a ManualClock whose 'sleep' advances it: deterministic, no wall time."""
-    from resdob.hil.harness import run_realtime
-
     rig = rig_factory()
-    clock = rig.clock
-    emu = rig.emulator
     slow_steps = {30, 31, 60}
-    real_step = rig.harness.step
 
-    def step():
-        out = real_step()
-        emu.poll()
+    def after_step(out) -> None:
         if rig.harness.stats.steps in slow_steps:
-            clock.advance(25_000_000)  # this period computed for 25 ms: misses 2 ticks
-        return out
+            rig.clock.advance(25_000_000)  # this period computed for 25 ms: misses 2 ticks
 
-    def sleep(seconds: float) -> None:
-        clock.advance(max(1000, int(seconds * 1e9)))
-        emu.advance_to(clock.now_ns())
-
-    rig.harness.step = step  # type: ignore[method-assign]
-    emu.advance_to(0)
-    report = run_realtime(rig.harness, 1_000_000_000, sleep=sleep)
+    report = rig.run_realtime(1.0, after_step)
     # 25 ms overruns after steps 30, 31 and 60: the ticks that could not start within a
     # period are skipped and counted (1 + 2 + 1); the schedule itself never drifts
     assert report.deadline_missed == 4

@@ -11,6 +11,7 @@ import textwrap
 import pytest
 from mcap.reader import make_reader
 
+from resdob.core import ResdobError
 from resdob.firmware_bridge import CanFrame
 from resdob.hil.log import SCHEMAS, LogReadError, McapRecorder, as_float, read_log
 
@@ -130,15 +131,38 @@ _INTERRUPT = textwrap.dedent(
 
 def test_crash_leaves_everything_up_to_the_last_chunk(tmp_path) -> None:
     path = tmp_path / "crash.mcap"
+    path.write_bytes(b"an earlier log of the same name")
     proc = subprocess.run([sys.executable, "-c", _CRASH, str(path)], capture_output=True, timeout=60)
     assert proc.returncode == 3, proc.stderr
+    # the recording went to a new file: the earlier log is intact, the crashed one sits beside it
+    assert path.read_bytes() == b"an earlier log of the same name"
+    (partial,) = tmp_path.glob("crash.mcap.*.partial")
     with pytest.raises(LogReadError, match="did not finish"):
-        read_log(path)
-    log = read_log(path, strict=False)
+        read_log(partial)
+    log = read_log(partial, strict=False)
     xs = [m.data["x"][0] for m in log.messages("/hil/state")]
     # flushed every 100 ms of log time: at most ~10 messages (plus the open chunk) lost
     assert len(xs) >= 980 and xs == [float(k) for k in range(len(xs))]
     assert log.meta("method") == "crash"
+
+
+def test_recording_replaces_the_target_only_when_kept(tmp_path) -> None:
+    path = tmp_path / "run.mcap"
+    path.write_bytes(b"old")
+    rec = McapRecorder(path, {"method": "x"})
+    rec.write("/hil/state", 0, {"step": 0, "x": [1.0], "names": []})
+    assert path.read_bytes() == b"old" and rec.partial_path.exists()  # nothing replaced while recording
+    rec.close(keep=False)  # a run that never started
+    assert path.read_bytes() == b"old" and list(tmp_path.iterdir()) == [path]
+    with McapRecorder(path, {"method": "y"}) as rec:
+        rec.write("/hil/state", 0, {"step": 0, "x": [2.0], "names": []})
+    assert read_log(path).meta("method") == "y" and list(tmp_path.iterdir()) == [path]
+
+
+@pytest.mark.parametrize("target", ["dir", "/proc/resdob-test.mcap", "/proc/self/no/such/dir/x.mcap"])
+def test_recording_into_a_directory_or_an_unwritable_place_is_a_clear_error(tmp_path, target) -> None:
+    with pytest.raises(ResdobError, match="cannot record to"):
+        McapRecorder(tmp_path if target == "dir" else target)
 
 
 def test_ctrl_c_finishes_the_file(tmp_path) -> None:

@@ -33,7 +33,7 @@ def test_virtual_back_to_back(channel: str) -> None:
         got = b.recv(0.1)
         assert got is not None
         assert (got.arbitration_id, got.data, got.is_extended_id) == (0x307, frame.data, True)
-        assert got.t_ns == 15  # stamped on receive
+        assert got.t_ns == 5  # the bus time: when the sender put it on the bus, not when it was read
         assert b.recv(0.0) is None
         assert seen == [("rx", got)]
         assert (a.stats.tx, b.stats.rx) == (1, 1)
@@ -43,6 +43,63 @@ def test_virtual_back_to_back(channel: str) -> None:
     with pytest.raises(TransportError):
         a.send(frame)
     a.close()  # idempotent
+
+
+def test_a_bus_time_from_the_future_reads_as_now(channel: str) -> None:
+    """A skewed or spoofed timestamp must not make a frame look fresher than the moment it is read."""
+    with (
+        CanBusTransport("virtual", channel, clock=ManualClock(500)) as a,
+        CanBusTransport("virtual", channel, clock=ManualClock(80)) as b,
+    ):
+        a.send(CanFrame(0x123, b"\x01", False))
+        got = b.recv(0.1)
+        assert got is not None and got.t_ns == 80
+
+
+def test_out_of_range_ids_from_the_driver_are_counted_not_raised(channel: str) -> None:
+    import can
+
+    raw = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    try:
+        with CanBusTransport("virtual", channel, clock=ManualClock(0)) as b:
+            raw.send(can.Message(arbitration_id=0x900, is_extended_id=False, data=b"\x01", timestamp=0.0))
+            raw.send(can.Message(arbitration_id=0x123, is_extended_id=False, data=b"\x02", timestamp=0.0))
+            got = b.recv(0.1)
+            assert got is not None and got.arbitration_id == 0x123  # the bad one skipped, the next delivered
+            assert b.stats.rx_invalid == 1 and b.stats.rx == 1
+    finally:
+        raw.shutdown()
+
+
+def test_drain_newest_keeps_the_newest_and_every_estop(channel: str) -> None:
+    with CanBusTransport("virtual", channel) as a, CanBusTransport("virtual", channel) as b:
+        for k in range(40):
+            a.send(CanFrame(0x10 if k == 3 else 0x123, bytes([k]), False))
+        seen: list[int] = []
+        b.taps.append(lambda d, f: seen.append(f.data[0]))
+        frames, dropped, more = b.drain_newest(16, keep_id=0x10)
+        # 32 read (twice the bound), the 16 oldest dropped unread except the e-stop frame
+        assert [f.data[0] for f in frames] == [3, *range(16, 32)]
+        assert dropped == 15 and more and b.stats.rx_dropped == 15
+        assert seen == [f.data[0] for f in frames]  # only what was kept is tapped (logged)
+        frames, dropped, more = b.drain_newest(16)
+        assert [f.data[0] for f in frames] == list(range(32, 40)) and dropped == 0 and not more
+
+
+def test_a_transport_must_declare_whether_it_is_virtual() -> None:
+    class Forgetful(Transport):
+        @property
+        def name(self) -> str:
+            return "forgetful"
+
+        def _send(self, frame: CanFrame) -> None:
+            pass
+
+        def _recv(self, timeout_s: float) -> CanFrame | None:
+            return None
+
+    with pytest.raises(TypeError, match="is_virtual"):
+        Forgetful()  # type: ignore[abstract]
 
 
 def test_channels_are_isolated(channel: str) -> None:
@@ -69,6 +126,8 @@ def test_registry_and_plugins(channel: str) -> None:
 
     @register_transport("loopback-test")
     class Loopback(Transport):
+        is_virtual = True
+
         def __init__(self, clock=None) -> None:
             super().__init__(clock)
             self.q: list[CanFrame] = []

@@ -13,30 +13,11 @@ from resdob.dynamics import F110Nominal
 from resdob.firmware_bridge import HOST_TX, CanFrame, Codec, FrameRejected
 from resdob.hil.harness import TELEMETRY, Harness, HarnessConfig, Method
 from resdob.hil.task import CommutePolicy, CommuteTask
-from resdob.hil.transport import Transport
 from resdob.sim import arena
+from tests.hil.conftest import ScriptedBus
 
 PERIOD = 10_000_000
 STALE = 100_000_000
-
-
-class _Scripted(Transport):
-    """A bus whose incoming frames are scripted per period; sent frames are kept."""
-
-    def __init__(self, clock: ManualClock) -> None:
-        super().__init__(clock)
-        self.inbox: list[CanFrame] = []
-        self.sent: list[CanFrame] = []
-
-    @property
-    def name(self) -> str:
-        return "scripted"
-
-    def _send(self, frame: CanFrame) -> None:
-        self.sent.append(frame)
-
-    def _recv(self, timeout_s: float) -> CanFrame | None:
-        return self.inbox.pop(0) if self.inbox else None
 
 
 _CAR = Codec()
@@ -85,7 +66,7 @@ def _expand(segments) -> list:
 )
 def test_never_drives_on_stale_or_invalid_telemetry(plan) -> None:
     clock = ManualClock(0)
-    bus = _Scripted(clock)
+    bus = ScriptedBus(clock)
     task = CommuteTask()
     model = F110Nominal(steer_max=0.26)
     method = Method(policy=CommutePolicy(), model=model, specs=arena.SPECS, observation=task.observation)

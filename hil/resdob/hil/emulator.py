@@ -35,6 +35,7 @@ from resdob.firmware_bridge import (
     encode_estop,
     servo_to_steering,
 )
+from resdob.hil.limits import check_range
 from resdob.hil.transport import Transport
 
 MS = 1_000_000
@@ -43,6 +44,8 @@ MS = 1_000_000
 def _windows(name: str, flat: tuple[float, ...]) -> tuple[tuple[int, int], ...]:
     if len(flat) % 2:
         raise InvalidInputError(f"FaultPlan.{name}: need start/end pairs in seconds, got {flat}")
+    for v in flat:
+        check_range(f"FaultPlan.{name}", "each window edge", v, 0.0, 1e6, " s")
     pairs = tuple((seconds_to_ns(flat[i]), seconds_to_ns(flat[i + 1])) for i in range(0, len(flat), 2))
     if any(not (0 <= a < b) for a, b in pairs):
         raise InvalidInputError(f"FaultPlan.{name}: each window needs 0 ≤ start < end, got {flat}")
@@ -68,8 +71,9 @@ class EmulatorConfig:
             raise InvalidInputError(f"EmulatorConfig: telemetry_hz must be in [1, 1000], got {self.telemetry_hz}")
         if not (0.1 <= self.physics_dt_ms <= 20.0):
             raise InvalidInputError(f"EmulatorConfig: physics_dt_ms must be in [0.1, 20], got {self.physics_dt_ms}")
-        if not self.command_timeout_ms > 0:
-            raise InvalidInputError("EmulatorConfig: command_timeout_ms must be > 0")
+        check_range("EmulatorConfig", "command_timeout_ms", self.command_timeout_ms, 1e-3, 60_000.0, " ms")
+        check_range("EmulatorConfig", "controller_id", self.controller_id, 0, 255)
+        check_range("EmulatorConfig", "battery_v", self.battery_v, 0.0, 3276.0, " V")
         if len(self.x0) != 6 or not all(math.isfinite(v) for v in self.x0):
             raise InvalidInputError(f"EmulatorConfig: x0 must be 6 finite numbers, got {self.x0}")
 
@@ -79,8 +83,10 @@ class FaultPlan:
     """Faults to inject, each as windows of emulator time (flat start/end pairs, seconds)."""
 
     dropout_s: tuple[float, ...] = option((), help="Windows with no telemetry at all (pairs, s).")
-    delay_s: tuple[float, ...] = option((), help="Windows whose telemetry is sent late (pairs, s).")
-    delay_ms: float = option(0.0, help="How late telemetry is sent inside delay windows (ms).")
+    delay_s: tuple[float, ...] = option(
+        (), help="Windows whose telemetry reaches the host late, keeping its bus time (pairs, s)."
+    )
+    delay_ms: float = option(0.0, help="How late telemetry reaches the host inside delay windows (ms).")
     wrong_dlc_s: tuple[float, ...] = option((), help="Windows where POSE goes out one byte short (pairs, s).")
     unknown_id_s: tuple[float, ...] = option((), help="Windows with an extra frame on an unknown id each tick.")
     nan_yaw_s: tuple[float, ...] = option((), help="Windows where the IMU reports a NaN yaw rate (pairs, s).")
@@ -91,8 +97,10 @@ class FaultPlan:
     def __post_init__(self) -> None:
         for name in ("dropout_s", "delay_s", "wrong_dlc_s", "unknown_id_s", "nan_yaw_s"):
             _windows(name, getattr(self, name))
-        if self.delay_ms < 0 or self.flood_frames < 0:
-            raise InvalidInputError("FaultPlan: delay_ms and flood_frames must be ≥ 0")
+        check_range("FaultPlan", "delay_ms", self.delay_ms, 0.0, 60_000.0, " ms")
+        check_range("FaultPlan", "flood_frames", self.flood_frames, 0, 100_000)
+        for name in ("flood_at_s", "estop_at_s"):
+            check_range("FaultPlan", name, getattr(self, name), -1e9, 1e6, " s")
 
     def active(self, name: str, t_ns: TimeNs) -> bool:
         """Whether window list ``name`` covers ``t_ns``."""
@@ -248,9 +256,10 @@ class CarEmulator:
         self._release_delayed(self._t)
 
     def _release_delayed(self, t_ns: TimeNs) -> None:
+        # the frames waited in a queue: they keep the bus time they were stamped with
         while self._delayed and self._delayed[0][0] <= t_ns:
             _, frame = self._delayed.popleft()
-            self.transport.send(frame.with_time(t_ns))
+            self.transport.send(frame, stamp=False)
 
     def _inject(self, what: str) -> None:
         self.stats.faults_injected[what] = self.stats.faults_injected.get(what, 0) + 1

@@ -5,9 +5,12 @@ Every run writes raw CAN frames (``/can/rx``, ``/can/tx``) and decoded topics
 JSON Schemas, so a log opens in Foxglove as is. Log times are the harness
 clock's integer nanoseconds.
 
-Crash safety: the writer closes its chunk at least every ``flush_interval_ns``
-of log time and flushes the file, so a crash or ``kill -9`` loses at most that
-much; Ctrl-C (``KeyboardInterrupt``) goes through ``close`` and loses nothing.
+Crash safety: a recording never destroys an existing file. It is written to
+a new ``FILE.<random>.partial`` beside the target and renamed onto ``FILE``
+only when it is closed after a run; a run that never started removes it. The
+writer closes its chunk at least every ``flush_interval_ns`` of log time and
+flushes the file, so a crash or ``kill -9`` leaves the ``.partial`` file
+readable up to at most that much before the end.
 :func:`read_log` reads such a file up to its last complete chunk and says
 exactly how far it got.
 """
@@ -16,6 +19,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import tempfile
 import threading
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -166,7 +171,7 @@ class McapRecorder:
     """Writes a run log; use as a context manager or call :meth:`close`.
 
     Args:
-        path: Output ``.mcap`` file (overwritten).
+        path: Output ``.mcap`` file (replaced only once :meth:`close` keeps the recording).
         metadata: Run configuration (method, rates, arena, component configs),
             stored as the ``resdob`` metadata record, each value JSON-encoded.
         chunk_size: Uncompressed chunk size that closes a chunk (bytes).
@@ -183,8 +188,15 @@ class McapRecorder:
         flush_interval_ns: TimeNs = 1_000_000_000,
     ) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        if self.path.is_dir():
+            raise ResdobError(f"cannot record to {self.path}: it is a directory (give a file name)")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f"{self.path.name}.", suffix=".partial")
+        except OSError as err:
+            raise ResdobError(f"cannot record to {self.path}: {err.strerror or err}") from err
+        self.partial_path = Path(tmp)
+        self._file: IO[bytes] = os.fdopen(fd, "wb")
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="resdob")
         self._channels: dict[str, int] = {}
@@ -223,20 +235,48 @@ class McapRecorder:
         """Transport tap: log a raw frame on ``/can/rx`` or ``/can/tx``."""
         self.write(f"/can/{direction}", frame.t_ns, frame.to_json())
 
-    def close(self) -> None:
-        """Finish the file (summary, footer); idempotent."""
+    def close(self, keep: bool = True) -> None:
+        """Finish the file (summary, footer) and rename it onto :attr:`path`; idempotent.
+
+        Args:
+            keep: ``False`` deletes the recording instead (a run that never started must
+                not replace a log of the same name).
+
+        Raises:
+            ResdobError: The finished file could not be renamed (it stays at :attr:`partial_path`).
+        """
+        if not self._finish():
+            return
+        if not keep:
+            self.partial_path.unlink(missing_ok=True)
+            return
+        try:
+            os.replace(self.partial_path, self.path)
+        except OSError as err:
+            raise ResdobError(
+                f"cannot move the finished log onto {self.path}: {err.strerror or err}; it is at {self.partial_path}"
+            ) from err
+
+    def _finish(self) -> bool:
+        """Write the summary and footer and close the file; ``False`` if that was done before."""
         with self._lock:
             if self._closed:
-                return
+                return False
             self._closed = True
-            self._writer.finish()
-            self._file.close()
+            try:
+                self._writer.finish()
+            finally:
+                self._file.close()
+        return True
 
     def __enter__(self) -> McapRecorder:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:  # an error inside: the finished recording stays at partial_path, the target untouched
+            self._finish()
 
 
 class LogMessage:

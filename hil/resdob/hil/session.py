@@ -9,10 +9,15 @@ to whatever is on the bus (the car on ``socketcan``; that needs ``arm``).
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
 import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 from resdob.core import InvalidInputError, ManualClock, MonotonicClock, config_to_dict, seconds_to_ns
@@ -26,6 +31,32 @@ from resdob.hil.transport import CanBusTransport
 from resdob.sim import arena
 
 LOG_FORMAT = 1
+
+STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+"""Signals that end a run cleanly: between two periods, then brake, ESTOP and a finished log."""
+
+
+@contextmanager
+def stop_on_signals() -> Iterator[Callable[[], signal.Signals | None]]:
+    """While inside, SIGINT/SIGTERM/SIGHUP only note that a stop was asked; yields who asked (or ``None``).
+
+    The run loop polls it between periods, so a signal never cuts a period (or its log
+    records) in half. Outside the main thread (where handlers cannot be set) nothing changes.
+    """
+    got: list[signal.Signals] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: None
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        got.append(signal.Signals(signum))
+
+    previous = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
+    try:
+        yield lambda: got[0] if got else None
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
 
 
 @dataclass(frozen=True)
@@ -98,25 +129,30 @@ def run_session(spec: SessionSpec, record: str | Path | None = None, *, quiet: b
             config=spec.policy,
             background=spec.learn_in_background,
         )
-    recorder = McapRecorder(record, spec.metadata()) if record is not None else None
-    host = CanBusTransport(spec.interface, channel, clock=clock)
-    car_bus = CanBusTransport("virtual", channel, clock=clock) if spec.emulate else None
+    host = CanBusTransport(spec.interface, channel, clock=clock)  # a failed bus start touches no file
+    car_bus: CanBusTransport | None = None
+    recorder: McapRecorder | None = None
     emulator = None
-    if car_bus is not None:
-        emulator = CarEmulator(car_bus, build_plant(spec.world), clock, spec.emulator, spec.faults)
     harness: Harness | None = None
     wall0 = time.perf_counter()
     outcomes = {"driving": 0, "estop": 0, "waiting": 0}
 
     def on_step(out: StepOutcome) -> None:
+        if not quiet and harness is not None and harness.stats.steps == 1:
+            print("  loop running", flush=True)
         outcomes[out.mode] = outcomes.get(out.mode, 0) + 1
         if not quiet and out.events:
             for e in out.events:
-                if e.startswith("estop") or e == "flood":
+                if e.startswith("estop") or e in ("flood", "uncertified"):
                     print(f"  t={out.t_ns / 1e9:7.3f} s  {e}")
 
     report = None
+    stopped_by: signal.Signals | None = None
     try:
+        car_bus = CanBusTransport("virtual", channel, clock=clock) if spec.emulate else None
+        if car_bus is not None:
+            emulator = CarEmulator(car_bus, build_plant(spec.world), clock, spec.emulator, spec.faults)
+        recorder = McapRecorder(record, spec.metadata()) if record is not None else None
         harness = Harness(
             host,
             method,
@@ -127,19 +163,30 @@ def run_session(spec: SessionSpec, record: str | Path | None = None, *, quiet: b
             learn_in_background=spec.learn_in_background,
         )
         duration_ns = seconds_to_ns(spec.duration_s)
-        if emulator is not None and isinstance(clock, ManualClock):
-            report = run_lockstep(harness, emulator, clock, duration_ns, on_step=on_step)
-        else:
-            if emulator is not None:
-                emulator.start()
-            report = run_realtime(harness, duration_ns, on_step=on_step)
+        with stop_on_signals() as asked:
+
+            def should_stop() -> bool:
+                return asked() is not None
+
+            try:
+                if emulator is not None and isinstance(clock, ManualClock):
+                    report = run_lockstep(
+                        harness, emulator, clock, duration_ns, on_step=on_step, should_stop=should_stop
+                    )
+                else:
+                    if emulator is not None:
+                        emulator.start()
+                    report = run_realtime(harness, duration_ns, on_step=on_step, should_stop=should_stop)
+            finally:
+                stopped_by = asked()
+                harness.shutdown("brake" if stopped_by is None else f"signal {stopped_by.name}")
     finally:
         if harness is not None:
             harness.shutdown()
         if emulator is not None and not isinstance(clock, ManualClock):
             emulator.stop()
         if recorder is not None:
-            recorder.close()
+            recorder.close(keep=harness is not None and harness.stats.steps > 0)
         host.close()
         if car_bus is not None:
             car_bus.close()
@@ -155,6 +202,11 @@ def run_session(spec: SessionSpec, record: str | Path | None = None, *, quiet: b
         "harness": stats,
         "record": str(record) if record is not None else None,
     }
+    if stopped_by is not None:
+        summary["interrupted"] = stopped_by.name
+        summary["exit_code"] = 128 + int(stopped_by)
+        if not quiet:
+            print(f"  stopped by {stopped_by.name}: braked, e-stop sent, log finished")
     learning: dict[str, Any] = {}
     if method.agent is not None:
         learning["policy"] = method.agent.summary()

@@ -2,9 +2,15 @@
 
 A :class:`Transport` sends and receives :class:`~resdob.firmware_bridge.CanFrame`
 objects. The base class does everything transports share — stamping received
-frames with the injected clock, counting, and handing every frame to *taps*
-(the MCAP recorder is one) — so a plugin only implements ``_send``, ``_recv``
-and ``_close``. Plugins register by name with :func:`register_transport`, or
+frames on the injected clock, counting, and handing every frame to *taps*
+(the MCAP recorder is one) — so a plugin only implements ``name``,
+``is_virtual``, ``_send``, ``_recv`` and ``_close``.
+
+Received frames carry the time the bus stamped them (``bus_timestamps``:
+python-can's ``msg.timestamp``, the sender's time on the virtual bus, the
+kernel's receive time on SocketCAN), mapped onto the harness clock, so a frame
+that waited in a queue reads as old as it is; a transport without bus times is
+stamped when it is read. Plugins register by name with :func:`register_transport`, or
 from another distribution through the ``resdob.hil.transports`` entry-point
 group; :func:`open_transport` builds one by name.
 
@@ -17,13 +23,14 @@ from __future__ import annotations
 
 import abc
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
-from resdob.core import Clock, InvalidInputError, MonotonicClock, ResdobError
+from resdob.core import Clock, InvalidInputError, MonotonicClock, ResdobError, TimeNs
 from resdob.firmware_bridge import CanFrame
 
 Direction = Literal["rx", "tx"]
@@ -47,6 +54,10 @@ class TransportStats:
     tx: int = 0
     rx: int = 0
     tx_errors: int = 0
+    rx_invalid: int = 0
+    """Frames the driver delivered that are not CAN frames (an out-of-range id): dropped, counted."""
+    rx_dropped: int = 0
+    """Frames read off the bus and discarded unread by :meth:`Transport.drain_newest` (a backlog)."""
 
 
 class Transport(abc.ABC):
@@ -57,14 +68,14 @@ class Transport(abc.ABC):
 
     Attributes:
         name: Human-readable name, e.g. ``"can:virtual:ch0"``.
-        is_virtual: True when no real vehicle can be moved through it; the
-            harness refuses a non-virtual transport unless armed.
     """
 
     kind: ClassVar[str] = ""
     stamps_rx: ClassVar[bool] = True
-    """Whether received frames get the clock's time (a replayer keeps the logged one)."""
-    is_virtual: bool = True
+    """Whether received frames get a time on this clock (a replayer keeps the logged one)."""
+    bus_timestamps: ClassVar[bool] = False
+    """Whether ``_recv`` returns frames stamped with the bus's time on this clock (kept if not later
+    than now); otherwise a frame is stamped when it is read."""
 
     def __init__(self, clock: Clock | None = None) -> None:
         self.clock: Clock = clock if clock is not None else MonotonicClock()
@@ -78,6 +89,15 @@ class Transport(abc.ABC):
     def name(self) -> str:
         """Name shown in logs and errors."""
 
+    @property
+    @abc.abstractmethod
+    def is_virtual(self) -> bool:
+        """True when no real vehicle can be moved through it.
+
+        No default: the harness refuses a non-virtual transport unless armed, so a
+        transport that forgot to say what it is must not pass as virtual.
+        """
+
     @abc.abstractmethod
     def _send(self, frame: CanFrame) -> None:
         """Put one frame on the bus (raise :class:`TransportError` on failure)."""
@@ -89,11 +109,17 @@ class Transport(abc.ABC):
     def _close(self) -> None:  # noqa: B027 - optional hook
         """Release the driver."""
 
-    def send(self, frame: CanFrame) -> CanFrame:
-        """Send ``frame``; returns it stamped with the clock's send time (taps and logs see that one)."""
+    def send(self, frame: CanFrame, *, stamp: bool = True) -> CanFrame:
+        """Send ``frame``; returns it stamped with the clock's send time (taps and logs see that one).
+
+        Args:
+            frame: The frame.
+            stamp: With ``False`` the frame keeps its own time (an emulator replaying a
+                frame that waited in a queue).
+        """
         if self._closed:
             raise TransportError(f"{self.name}: send on a closed transport")
-        stamped = frame.with_time(self.clock.now_ns())
+        stamped = frame.with_time(self.clock.now_ns()) if stamp else frame
         try:
             self._send(stamped)
         except TransportError:
@@ -111,8 +137,7 @@ class Transport(abc.ABC):
         frame = self._recv(max(0.0, float(timeout_s)))
         if frame is None:
             return None
-        if self.stamps_rx:
-            frame = frame.with_time(self.clock.now_ns())
+        frame = self._stamp(frame)
         self.stats.rx += 1
         for tap in self.taps:
             tap("rx", frame)
@@ -131,6 +156,51 @@ class Transport(abc.ABC):
                 return frames, False
             frames.append(frame)
         return frames, True
+
+    def drain_newest(self, max_frames: int, *, keep_id: int | None = None) -> tuple[list[CanFrame], int, bool]:
+        """What is waiting now, bounded: the newest ``max_frames`` of at most ``2 * max_frames``.
+
+        A backlog is old news for a control loop (the next telemetry supersedes it), so
+        the older surplus is discarded unread — untapped, counted in ``stats.rx_dropped``
+        — except frames on ``keep_id`` (the car's e-stop), which are always kept.
+
+        Returns:
+            The kept frames in arrival order, how many were discarded, and whether more
+            were still waiting.
+        """
+        frames, more = self.drain_raw(2 * max_frames)
+        surplus = len(frames) - max_frames
+        if surplus <= 0:
+            kept = frames
+        else:
+            old, new = frames[:surplus], frames[surplus:]
+            kept = [f for f in old if f.arbitration_id == keep_id] + new
+        dropped = len(frames) - len(kept)
+        self.stats.rx_dropped += dropped
+        self.stats.rx += len(kept)
+        for frame in kept:
+            for tap in self.taps:
+                tap("rx", frame)
+        return kept, dropped, more
+
+    def drain_raw(self, max_frames: int) -> tuple[list[CanFrame], bool]:
+        """Up to ``max_frames`` waiting frames, stamped but not counted or tapped (see :meth:`drain_newest`)."""
+        if self._closed:
+            raise TransportError(f"{self.name}: recv on a closed transport")
+        out: list[CanFrame] = []
+        while len(out) < max_frames:
+            frame = self._recv(0.0)
+            if frame is None:
+                return out, False
+            out.append(self._stamp(frame))
+        return out, True
+
+    def _stamp(self, frame: CanFrame) -> CanFrame:
+        if not self.stamps_rx:
+            return frame
+        now = self.clock.now_ns()
+        # a bus time later than now (a skewed or spoofed stamp) must not make a frame look fresh
+        return frame.with_time(min(frame.t_ns, now) if self.bus_timestamps else now)
 
     def close(self) -> None:
         """Close the driver (idempotent)."""
@@ -186,6 +256,11 @@ def open_transport(kind: str, **kwargs: Any) -> Transport:
 class CanBusTransport(Transport):
     """A python-can bus: ``virtual`` for tests and the emulator, ``socketcan`` on the car.
 
+    Received frames keep python-can's ``msg.timestamp``: on the ``virtual`` bus both
+    ends share one clock and each frame carries its sender's time on it (the bus is
+    opened with ``preserve_timestamps``); on a real interface the timestamp is wall
+    time and is mapped onto ``clock`` through the current wall/clock offset.
+
     Args:
         interface: python-can interface name (``virtual``, ``socketcan``, ``pcan``, ...).
         channel: Channel (``can0``; any unique string on ``virtual``).
@@ -208,21 +283,35 @@ class CanBusTransport(Transport):
         self._can = can
         self.interface = interface
         self.channel = channel
-        self.is_virtual = interface == "virtual"
+        self._virtual = interface == "virtual"
         kwargs = dict(bus_kwargs)
-        if not self.is_virtual:
+        if self._virtual:
+            kwargs.setdefault("preserve_timestamps", True)
+        else:
             kwargs.setdefault("bitrate", bitrate)
         try:
             self.bus = can.Bus(channel=channel, interface=interface, **kwargs)
         except Exception as err:  # python-can raises many driver-specific types
             raise TransportError(f"cannot open CAN interface {interface!r} channel {channel!r}: {err}") from err
 
+    bus_timestamps: ClassVar[bool] = True
+
     @property
     def name(self) -> str:
         return f"can:{self.interface}:{self.channel}"
 
+    @property
+    def is_virtual(self) -> bool:
+        return self._virtual
+
+    def _bus_time_ns(self, timestamp: float) -> TimeNs:
+        if self._virtual:
+            return round(timestamp * 1e9)
+        return self.clock.now_ns() - (time.time_ns() - round(timestamp * 1e9))
+
     def _send(self, frame: CanFrame) -> None:
         msg = self._can.Message(
+            timestamp=frame.t_ns / 1e9,
             arbitration_id=frame.arbitration_id,
             data=frame.data,
             is_extended_id=frame.is_extended_id,
@@ -235,22 +324,29 @@ class CanBusTransport(Transport):
             raise TransportError(f"{self.name}: send failed: {err}") from err
 
     def _recv(self, timeout_s: float) -> CanFrame | None:
-        try:
-            msg = self.bus.recv(timeout=timeout_s)
-        except self._can.CanError as err:
-            raise TransportError(f"{self.name}: receive failed: {err}") from err
-        if msg is None:
-            return None
-        if msg.is_error_frame or msg.is_fd:
-            # error/FD frames are not part of the protocol: surface them with an impossible length
-            return CanFrame(msg.arbitration_id & 0x1FFFFFFF, bytes(msg.data[:8]), True, 0, True)
-        return CanFrame(
-            int(msg.arbitration_id),
-            bytes(msg.data[: msg.dlc]),
-            bool(msg.is_extended_id),
-            0,
-            bool(msg.is_remote_frame),
-        )
+        while True:
+            try:
+                msg = self.bus.recv(timeout=timeout_s)
+            except self._can.CanError as err:
+                raise TransportError(f"{self.name}: receive failed: {err}") from err
+            if msg is None:
+                return None
+            t_ns = self._bus_time_ns(float(msg.timestamp))
+            try:
+                if msg.is_error_frame or msg.is_fd:
+                    # error/FD frames are not part of the protocol: surface them with an impossible length
+                    return CanFrame(msg.arbitration_id & 0x1FFFFFFF, bytes(msg.data[:8]), True, t_ns, True)
+                return CanFrame(
+                    int(msg.arbitration_id),
+                    bytes(msg.data[: msg.dlc]),
+                    bool(msg.is_extended_id),
+                    t_ns,
+                    bool(msg.is_remote_frame),
+                )
+            except InvalidInputError:
+                # not a CAN frame (an id beyond its format): count it and read on
+                self.stats.rx_invalid += 1
+                timeout_s = 0.0
 
     def _close(self) -> None:
         self.bus.shutdown()
@@ -287,6 +383,10 @@ class McapReplayTransport(Transport):
     @property
     def name(self) -> str:
         return f"mcap:{self.path.name}"
+
+    @property
+    def is_virtual(self) -> bool:
+        return True
 
     @property
     def remaining(self) -> int:

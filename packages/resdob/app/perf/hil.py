@@ -56,7 +56,7 @@ def _realtime_run(seconds: float) -> dict[str, float]:
 
     def on_step(out: StepOutcome) -> None:
         if out.mode == "driving" and harness._fresh_this_step:
-            ctr = int(harness._latest["POSE"]["counter"])
+            ctr = int(harness.telemetry.latest["POSE"]["counter"])
             if ctr in pose_sent:
                 ages.append(out.sent[0].t_ns - pose_sent[ctr])
 
