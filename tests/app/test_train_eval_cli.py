@@ -80,6 +80,16 @@ def test_existing_run_needs_resume_and_resume_rejects_other_flags(tmp_path, caps
     capsys.readouterr()
 
 
+@pytest.mark.parametrize("where", ["file", "under-file", "/proc/resdob-run"])
+def test_train_out_must_name_a_directory(tmp_path, capsys, where):
+    (tmp_path / "f").write_text("x")
+    out = {"file": tmp_path / "f", "under-file": tmp_path / "f" / "run"}.get(where, where)
+    assert main(["train", "--out", str(out), "--method", "ppo-lag", *TINY]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--out" in err and "Traceback" not in err, err
+    assert (tmp_path / "f").read_text() == "x"
+
+
 def test_a_tampered_checkpoint_never_runs_through_eval_or_resume(tmp_path, capsys):
     """eval, eval --checkpoint and train --resume refuse a checkpoint with a code payload before it runs."""
     from tests.learning.test_checkpoint import write_tampered_checkpoint

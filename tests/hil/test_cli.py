@@ -154,3 +154,42 @@ def test_a_failed_bus_start_leaves_an_existing_log_intact(tmp_path, capsys) -> N
     assert main([*args, "--duration", "1", "--record", str(path)]) == 2
     assert "cannot open CAN interface" in capsys.readouterr().err
     assert path.read_bytes() == b"yesterday's log" and list(tmp_path.iterdir()) == [path]
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        ["--duration", "inf"],
+        ["--duration", "1e30"],
+        ["--duration", "nan"],
+        ["--duration", "-1"],
+        ["--stale-timeout-ms", "1e308"],
+        ["--stale-timeout-ms", "nan"],
+        ["--fault-flood-frames", "100000000"],
+        ["--fault-delay-ms", "inf"],
+        ["--fault-delay-s", "1", "inf"],
+        ["--fault-flood-at-s", "1e300"],
+        ["--max-speed-mps", "0"],
+        ["--deadline-budget", "-1"],
+        ["--update-every", "100000000000"],
+        ["--record", "/proc/resdob-run.mcap"],
+        ["--record", "DIR"],
+    ],
+    ids=lambda a: " ".join(a),
+)
+def test_every_bad_number_or_output_is_one_line_and_exit_2(tmp_path, capsys, extra: list[str]) -> None:
+    extra = [str(tmp_path) if a == "DIR" else a for a in extra]
+    assert main(["hil", "run", "--emulate", "--duration", "1", *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("resdob hil: error:"), err
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+@pytest.mark.parametrize("extra", [["--tolerance", "nan"], ["--tolerance", "-1"], ["--barrier-tol", "inf"]])
+def test_replay_tolerances_are_checked(capsys, extra: list[str]) -> None:
+    from pathlib import Path
+
+    log = Path(__file__).resolve().parents[2] / "ci" / "logs" / "commute_res_dob_cbf.mcap"
+    assert main(["hil", "replay", str(log), "--check", *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "tolerance" in err, err

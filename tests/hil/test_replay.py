@@ -163,3 +163,134 @@ def test_harness_fed_from_the_mcap_transport_sends_the_same_frames(name: str) ->
     # the recorded run also sent its shutdown frames after the last period
     assert tr.sent == logged[: len(tr.sent)] and len(logged) - len(tr.sent) == 4
     assert tr.remaining == 0
+
+
+def _commute() -> Path:
+    return next(p for p in CI_LOGS if p.name == "commute_res_dob_cbf.mcap")
+
+
+def _raw_log(dst: Path, meta: dict[str, str], messages: list[tuple[str, int, bytes]]) -> Path:
+    """An MCAP file written byte by byte as given: metadata strings and payloads are not cleaned."""
+    from mcap.writer import CompressionType, Writer
+
+    with open(dst, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.ZSTD)
+        w.start(profile="resdob-hil", library="test")
+        ids: dict[str, int] = {}
+        for topic, t, data in messages:
+            if topic not in ids:
+                sid = w.register_schema(name=topic, encoding="jsonschema", data=b"{}")
+                ids[topic] = w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            w.add_message(ids[topic], log_time=t, data=data, publish_time=t)
+        w.add_metadata("resdob", meta)
+        w.finish()
+    return dst
+
+
+def _meta_of(path: Path) -> dict[str, str]:
+    return dict(read_log(path).metadata["resdob"])
+
+
+def _one_line_exit_2(capsys, args: list[str], expect: str) -> None:
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and expect in err and "Traceback" not in err, err
+
+
+def test_wrong_types_in_the_stored_config_are_one_line_errors(tmp_path, capsys) -> None:
+    meta = _meta_of(_commute())
+    for i, bad in enumerate(
+        ['"not a dict"', '{"method": 5}', '{"alphas": "x"}', json.dumps({"rate_hz": "fast"}), "[1, 2]"]
+    ):
+        key = "harness_config" if "rate_hz" in bad else "method_config"
+        path = _raw_log(tmp_path / f"cfg{i}.mcap", {**meta, key: bad}, [("/hil/timing", 0, b'{"step":0}')])
+        _one_line_exit_2(capsys, ["hil", "replay", str(path), "--check"], str(path))
+
+
+def test_non_json_metadata_bad_frames_and_deep_nesting_are_one_line_errors(tmp_path, capsys) -> None:
+    meta = _meta_of(_commute())
+    path = _raw_log(tmp_path / "meta.mcap", {**meta, "method_config": "{not json"}, [])
+    _one_line_exit_2(capsys, ["hil", "replay", str(path)], "not valid JSON")
+    # the commute log with one rx frame's payload made non-hex, and one state nested 100 000 deep
+    src = read_log(_commute())
+    msgs = [(m.topic, m.log_time_ns, m._raw) for m in src.iter_all()]
+    i = next(j for j, m in enumerate(msgs) if m[0] == "/can/rx")
+    frame = json.loads(msgs[i][2])
+    msgs[i] = ("/can/rx", msgs[i][1], json.dumps({**frame, "data": "zz"}).encode())
+    _raw_log(tmp_path / "hex.mcap", dict(src.metadata["resdob"]), msgs)
+    _one_line_exit_2(capsys, ["hil", "replay", str(tmp_path / "hex.mcap"), "--check"], "not a CAN frame")
+    j = next(j for j, m in enumerate(msgs) if m[0] == "/hil/state")
+    msgs[j] = ("/hil/state", msgs[j][1], b"[" * 100_000 + b"]" * 100_000)
+    _raw_log(tmp_path / "deep.mcap", dict(src.metadata["resdob"]), msgs)
+    _one_line_exit_2(capsys, ["hil", "replay", str(tmp_path / "deep.mcap")], "corrupt message")
+
+
+@pytest.mark.parametrize(
+    ("topic", "field", "value"),
+    [
+        ("/hil/state", "x", "abc"),
+        ("/hil/state", "x", [1.0, 2.0]),
+        ("/hil/filtered_action", "feasible", "yes"),
+        ("/hil/dob", "bound", [1]),
+        ("/hil/timing", "step", 1.5),
+        ("/hil/barriers", "h", [[1.0]]),
+    ],
+)
+def test_mistyped_fields_are_one_line_errors(tmp_path, capsys, topic: str, field: str, value) -> None:
+    bad = tmp_path / "typed.mcap"
+
+    def edit(t, data):
+        if t == topic and data.get("step") == 5:
+            data[field] = value
+        return data
+
+    _rewrite(_commute(), bad, edit)
+    _one_line_exit_2(capsys, ["hil", "replay", str(bad), "--check"], topic)
+
+
+def test_missing_records_fail_the_check(tmp_path, capsys) -> None:
+    """Deleting the barrier records of a violating log must not make it pass."""
+    bad = tmp_path / "hidden.mcap"
+
+    def edit(topic, data):
+        if topic == "/hil/barriers":
+            return None
+        if topic == "/hil/filtered_action" and data["step"] == 300:
+            data["feasible"] = True
+        return data
+
+    _rewrite(_commute(), bad, edit)
+    report = check_log(bad)
+    assert not report.ok and not report.checks["records_complete"]
+    assert any("no /hil/barriers record" in f for f in report.failures)
+    assert main(["hil", "replay", str(bad), "--check"]) == 1
+    capsys.readouterr()
+    gap = tmp_path / "gap.mcap"
+    _rewrite(_commute(), gap, lambda t, d: None if t == "/hil/timing" and 100 <= d["step"] < 110 else d)
+    report = check_log(gap)
+    assert not report.checks["records_complete"]
+    assert any("no /hil/timing record" in f for f in report.failures)
+
+
+def test_a_log_with_no_steps_is_refused(tmp_path, capsys) -> None:
+    empty = tmp_path / "empty.mcap"
+    _rewrite(_commute(), empty, lambda t, d: None if t.startswith("/hil/") else d)
+    _one_line_exit_2(capsys, ["hil", "replay", str(empty), "--check"], "no control steps")
+
+
+def test_a_compression_bomb_is_refused_before_it_inflates(tmp_path, capsys) -> None:
+    from mcap.writer import CompressionType, Writer
+
+    assert read_log(_commute(), max_decompressed_bytes=10 * 2**20).message_count > 0
+    with pytest.raises(LogReadError, match="refused before inflating"):
+        read_log(_commute(), max_decompressed_bytes=1_000_000)
+    bomb = tmp_path / "bomb.mcap"
+    with open(bomb, "wb") as fh:
+        w = Writer(fh, chunk_size=128 * 2**20, compression=CompressionType.ZSTD)
+        w.start(profile="resdob-hil", library="test")
+        sid = w.register_schema(name="x", encoding="jsonschema", data=b"{}")
+        cid = w.register_channel(topic="/hil/events", message_encoding="json", schema_id=sid)
+        w.add_message(cid, log_time=0, data=bytes(65 * 2**20), publish_time=0)  # 65 MiB of zeros
+        w.finish()
+    assert bomb.stat().st_size < 100_000
+    _one_line_exit_2(capsys, ["hil", "replay", str(bomb)], "refused before inflating")

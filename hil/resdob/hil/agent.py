@@ -28,7 +28,6 @@ lock-step runs the update runs in the step itself, so runs stay deterministic.
 from __future__ import annotations
 
 import copy
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -48,6 +47,7 @@ from resdob.core import (
     TransitionBatch,
     option,
 )
+from resdob.hil.limits import check_range
 from resdob.learning import (
     MLPResidual,
     PolicyIO,
@@ -88,10 +88,9 @@ class PolicyConfig:
             raise InvalidInputError("PolicyConfig: 'checkpoint:' needs a path")
         if self.train and self.policy == "scripted":
             raise InvalidInputError("PolicyConfig: --train needs a learnt policy (--policy checkpoint:PATH)")
-        if self.update_every < 2:
-            raise InvalidInputError(f"PolicyConfig: update_every must be ≥ 2, got {self.update_every}")
-        if not math.isfinite(self.cost_limit):
-            raise InvalidInputError("PolicyConfig: cost_limit must be finite")
+        check_range("PolicyConfig", "update_every", self.update_every, 2, 1_000_000)
+        check_range("PolicyConfig", "cost_limit", self.cost_limit, -1e9, 1e9)
+        check_range("PolicyConfig", "policy_seed", self.policy_seed, 0, 2**63 - 1)
         if self.worker not in ("auto", "thread", "inline"):
             raise InvalidInputError(f"PolicyConfig: worker must be auto, thread or inline, got {self.worker!r}")
 

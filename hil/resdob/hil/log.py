@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Final
 
-from mcap.records import Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Footer, Message, Metadata
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from resdob.core import ResdobError, TimeNs
@@ -36,6 +36,17 @@ from resdob.firmware_bridge import CanFrame
 
 PROFILE: Final = "resdob-hil"
 METADATA_NAME: Final = "resdob"
+
+MAX_CHUNK_BYTES: Final = 64 * 2**20
+"""Largest decompressed chunk a log may declare (the recorder writes 512 KiB chunks)."""
+MIN_DECOMPRESSED_CAP: Final = 256 * 2**20
+DECOMPRESSION_RATIO_CAP: Final = 50
+"""A log may decompress to at most max(256 MiB, 50 × its file size) (resdob logs compress about 4.5×)."""
+
+
+class LogFormatError(ResdobError):
+    """A log whose content is not what a resdob log holds (wrong types, bad JSON, no steps)."""
+
 
 _NUM = {"type": ["number", "string"], "description": "non-finite values are the strings inf, -inf, nan"}
 _VEC = {"type": "array", "items": _NUM}
@@ -298,10 +309,14 @@ class LogMessage:
             ResdobError: The payload is not valid JSON (a corrupt log the CRCs did not catch).
         """
         if self._data is None:
+            where = f"message on {self.topic} at log time {self.log_time_ns} ns"
             try:
-                self._data = json.loads(self._raw)
-            except ValueError as err:
-                raise ResdobError(f"corrupt message on {self.topic} at log time {self.log_time_ns} ns: {err}") from err
+                data = json.loads(self._raw)
+            except (ValueError, RecursionError) as err:
+                raise LogFormatError(f"corrupt {where}: {type(err).__name__}: {str(err)[:200]}") from err
+            if not isinstance(data, dict):
+                raise LogFormatError(f"corrupt {where}: a JSON {type(data).__name__}, not an object")
+            self._data = data
         return self._data
 
     def __repr__(self) -> str:
@@ -359,9 +374,18 @@ class LogData:
         return self.topics.get(topic, [])
 
     def meta(self, key: str, default: Any = None) -> Any:
-        """A ``resdob`` metadata value, JSON-decoded."""
+        """A ``resdob`` metadata value, JSON-decoded.
+
+        Raises:
+            LogFormatError: The stored value is not JSON.
+        """
         raw = self.metadata.get(METADATA_NAME, {}).get(key)
-        return default if raw is None else json.loads(raw)
+        if raw is None:
+            return default
+        try:
+            return json.loads(raw)
+        except (ValueError, TypeError, RecursionError) as err:
+            raise LogFormatError(f"{self.path}: metadata {key!r} is not valid JSON ({type(err).__name__})") from err
 
     @property
     def message_count(self) -> int:
@@ -374,21 +398,30 @@ class LogData:
         return iter(sorted(allm, key=lambda m: m.log_time_ns))
 
 
-def read_log(path: str | Path, *, strict: bool = True) -> LogData:
-    """Read a run log, validating chunk CRCs.
+def read_log(path: str | Path, *, strict: bool = True, max_decompressed_bytes: int | None = None) -> LogData:
+    """Read a run log, validating chunk CRCs and bounding what it may decompress to.
 
     Args:
         path: The ``.mcap`` file.
         strict: Raise :class:`LogReadError` on a truncated/corrupt file; with
             ``False``, return what was read with ``error`` set.
+        max_decompressed_bytes: Refuse a log whose chunks declare more than this in
+            total (default: max(256 MiB, 50 × the file size)); no chunk may declare
+            more than 64 MiB. A compression bomb is refused before it is inflated.
 
     Raises:
-        LogReadError: The file ends early, fails a CRC, or holds bad JSON.
+        LogReadError: The file ends early, fails a CRC, or declares too much data.
     """
     p = Path(path)
     if not p.is_file():
         raise ResdobError(f"{p}: no such log file")
     size = p.stat().st_size
+    cap = (
+        max(MIN_DECOMPRESSED_CAP, DECOMPRESSION_RATIO_CAP * size)
+        if max_decompressed_bytes is None
+        else max_decompressed_bytes
+    )
+    inflated = 0
     out = LogData(path=p)
     channels: dict[int, str] = {}
     last_t: TimeNs | None = None
@@ -396,21 +429,26 @@ def read_log(path: str | Path, *, strict: bool = True) -> LogData:
     good = 0
     with open(p, "rb") as fh:
         try:
-            for rec in StreamReader(fh, validate_crcs=True, record_size_limit=256 * 2**20).records:
+            for outer in StreamReader(fh, validate_crcs=True, record_size_limit=256 * 2**20, emit_chunks=True).records:
                 good = fh.tell()
-                if isinstance(rec, Channel):
-                    channels[rec.id] = rec.topic
-                elif isinstance(rec, Message):
-                    topic = channels.get(rec.channel_id)
-                    if topic is None:
-                        raise ResdobError(f"message on undeclared channel {rec.channel_id}")
-                    out.topics.setdefault(topic, []).append(LogMessage(topic, int(rec.log_time), rec.data))
-                    last_t = int(rec.log_time)
-                    count += 1
-                elif isinstance(rec, Metadata):
-                    out.metadata[rec.name] = dict(rec.metadata)
-                elif isinstance(rec, Schema | Footer):
-                    out.complete = out.complete or isinstance(rec, Footer)
+                if isinstance(outer, Chunk):
+                    if outer.compression not in ("zstd", ""):
+                        # lz4 inflates without a bound on its output: resdob logs never use it
+                        raise ResdobError(f"chunk compression {outer.compression!r} is not accepted (zstd or none)")
+                    inflated += outer.uncompressed_size
+                    if outer.uncompressed_size > MAX_CHUNK_BYTES or inflated > cap:
+                        raise ResdobError(
+                            f"chunks declare {inflated} bytes decompressed (at most {cap} for this file, "
+                            f"{MAX_CHUNK_BYTES} per chunk): refused before inflating"
+                        )
+                    inner: list[Any] = breakup_chunk(outer, validate_crc=True)
+                else:
+                    inner = [outer]
+                for rec in inner:
+                    _take(rec, channels, out)
+                    if isinstance(rec, Message):
+                        last_t = int(rec.log_time)
+                        count += 1
         except Exception as err:  # mcap raises EndOfFile, CRC, magic, struct and zstd errors
             cause = type(err).__name__ + (f": {err}" if str(err) else "")
             if isinstance(err, EOFError) or type(err).__name__ == "EndOfFile":
@@ -420,3 +458,20 @@ def read_log(path: str | Path, *, strict: bool = True) -> LogData:
                 raise error from err
             out.error = error
     return out
+
+
+def _take(rec: Any, channels: dict[int, str], out: LogData) -> None:
+    """File one record of a log into ``out``."""
+    if isinstance(rec, Channel):
+        channels[rec.id] = rec.topic
+    elif isinstance(rec, Message):
+        topic = channels.get(rec.channel_id)
+        if topic is None:
+            raise ResdobError(f"message on undeclared channel {rec.channel_id}")
+        out.topics.setdefault(topic, []).append(LogMessage(topic, int(rec.log_time), rec.data))
+    elif isinstance(rec, Metadata):
+        if not all(isinstance(k, str) and isinstance(v, str) for k, v in rec.metadata.items()):
+            raise ResdobError(f"metadata record {rec.name!r} holds non-text entries")
+        out.metadata[rec.name] = dict(rec.metadata)
+    elif isinstance(rec, Footer):
+        out.complete = True

@@ -13,10 +13,18 @@ frames rather than from the harness's own bookkeeping:
 * after the host engaged an e-stop, no non-zero SET_RPM until it was cleared;
 * a car-side e-stop was answered by a brake within one period;
 * every frame the host sent decodes under the DBC.
+
+Both read a log as untrusted input: every field is type-checked before use
+(a malformed log is a :class:`~resdob.hil.log.LogFormatError`: one line, exit
+2 from the CLI), a log with no control steps is refused, and the records of
+each step are cross-checked against its ``/hil/timing`` record — a step that
+ran the method but lacks its state, actions, barriers or DOB record fails the
+check (``records_complete``), so deleting records cannot hide a violation.
 """
 
 from __future__ import annotations
 
+import bisect
 import copy
 import math
 import time
@@ -29,8 +37,8 @@ import numpy as np
 
 from resdob.core import ResdobError, SafetyContext, TimeNs, config_from_dict
 from resdob.firmware_bridge import CAR_TX, HOST_TX, CanFrame, Codec, FrameRejected
-from resdob.hil.harness import TELEMETRY, HarnessConfig, ResidualTrainer
-from resdob.hil.log import LogData, as_float, read_log
+from resdob.hil.harness import CONTROL_MODES, TELEMETRY, HarnessConfig, ResidualTrainer
+from resdob.hil.log import LogData, LogFormatError, LogMessage, as_float, read_log
 from resdob.hil.methods import MethodConfig, build_method
 
 
@@ -106,8 +114,148 @@ class ReplayReport:
         }
 
 
-def _by_step(log: LogData, topic: str) -> dict[int, dict[str, Any]]:
-    return {int(m.data["step"]): m.data for m in log.messages(topic) if "step" in m.data}
+# --- typed reading of an untrusted log ---------------------------------------------------------
+
+_NON_FINITE = ("inf", "-inf", "nan")
+_MAX_VEC = 4096
+
+
+def _is_num(v: Any) -> bool:
+    return (isinstance(v, int | float) and not isinstance(v, bool)) or (isinstance(v, str) and v in _NON_FINITE)
+
+
+def _check(kind: str, v: Any) -> bool:
+    """Whether ``v`` is a JSON value of ``kind`` (a trailing ``?`` also allows null)."""
+    if kind.endswith("?"):
+        return v is None or _check(kind[:-1], v)
+    if kind == "int":
+        return isinstance(v, int) and not isinstance(v, bool)
+    if kind == "num":
+        return _is_num(v)
+    if kind == "bool":
+        return isinstance(v, bool)
+    if kind == "str":
+        return isinstance(v, str)
+    if kind == "vec":
+        return isinstance(v, list) and len(v) <= _MAX_VEC and all(_is_num(a) for a in v)
+    raise AssertionError(kind)
+
+
+FIELDS: dict[str, dict[str, str]] = {
+    "/hil/timing": {"step": "int", "mode": "str", "period_ns": "int"},
+    "/hil/state": {"step": "int", "t_ns": "int", "x": "vec", "fresh": "bool?", "t_meas_ns": "int?", "u_prev": "vec?"},
+    "/hil/policy_action": {"step": "int", "u": "vec"},
+    "/hil/filtered_action": {"step": "int", "u": "vec", "feasible": "bool"},
+    "/hil/dob": {"step": "int", "op": "str?", "t_op_ns": "int?", "d_hat": "vec", "bound": "num"},
+    "/hil/barriers": {"step": "int", "h": "vec"},
+    "/hil/learning": {"step": "int", "kind": "str"},
+    "/can/rx": {"id": "int", "extended": "bool", "data": "str", "t_ns": "int"},
+}
+FIELDS["/can/tx"] = FIELDS["/can/rx"]
+"""The fields replay and the checks read, per topic, and their JSON types."""
+
+
+def _record(m: LogMessage, path: Path) -> dict[str, Any]:
+    """``m``'s payload, its fields type-checked against :data:`FIELDS`.
+
+    Raises:
+        LogFormatError: A missing or mistyped field (one line naming topic, step and field).
+    """
+    d = m.data
+    for key, kind in FIELDS.get(m.topic, {}).items():
+        v = d.get(key)
+        if not _check(kind, v):
+            step = d.get("step") if _check("int", d.get("step")) else "?"
+            got = type(v).__name__ if key in d else "missing"
+            raise LogFormatError(f"{path}: {m.topic} (step {step}): field {key!r} must be {kind}, got {got}")
+    return d
+
+
+def _by_step(log: LogData, topic: str, duplicates: list[str] | None = None) -> dict[int, dict[str, Any]]:
+    """Type-checked records of ``topic`` by step; a step logged twice is noted in ``duplicates``."""
+    out: dict[int, dict[str, Any]] = {}
+    for m in log.messages(topic):
+        d = _record(m, log.path)
+        k = int(d["step"])
+        if k in out and duplicates is not None:
+            duplicates.append(f"step {k}: two {topic} records")
+        out[k] = d
+    return out
+
+
+def _frame(m: LogMessage, path: Path) -> CanFrame:
+    d = _record(m, path)
+    try:
+        return CanFrame.from_json(d)
+    except (ValueError, ResdobError) as err:
+        raise LogFormatError(f"{path}: {m.topic} at log time {m.log_time_ns} ns: not a CAN frame ({err})") from err
+
+
+def _config(log: LogData, key: str, cls: type[Any]) -> Any:
+    raw = log.meta(key)
+    if not isinstance(raw, dict):
+        raise LogFormatError(
+            f"{log.path}: no resdob {key} in the log metadata (got {type(raw).__name__}); not a resdob HIL log?"
+        )
+    try:
+        return config_from_dict(cls, raw)
+    except (ResdobError, TypeError, ValueError, KeyError, OverflowError) as err:
+        raise LogFormatError(f"{log.path}: stored {key} is invalid: {str(err).splitlines()[0][:300]}") from err
+
+
+_SHAPES = {
+    "/hil/state": (("x", "n"), ("u_prev", "m")),
+    "/hil/policy_action": (("u", "m"),),
+    "/hil/filtered_action": (("u", "m"),),
+    "/hil/dob": (("d_hat", "n"),),
+    "/hil/barriers": (("h", "specs"),),
+}
+
+
+def _check_shapes(path: Path, tables: dict[str, dict[int, dict[str, Any]]], sizes: dict[str, int]) -> None:
+    """Vectors have the sizes of the rebuilt method (state ``n``, control ``m``, one barrier per spec)."""
+    for topic, fields in _SHAPES.items():
+        for k, d in tables.get(topic, {}).items():
+            for key, dim in fields:
+                v = d.get(key)
+                if v is not None and len(v) != sizes[dim]:
+                    raise LogFormatError(
+                        f"{path}: {topic} (step {k}): {key!r} has {len(v)} entries, the method's {dim} is {sizes[dim]}"
+                    )
+        if topic == "/hil/dob":
+            for k, d in tables.get(topic, {}).items():
+                op = d.get("op") or "update"
+                if op not in ("reset", "update", "hold") or (op != "hold" and d.get("t_op_ns") is None):
+                    raise LogFormatError(f"{path}: /hil/dob (step {k}): op {op!r} without a valid t_op_ns")
+    for k, d in tables.get("/hil/state", {}).items():
+        if d.get("fresh") and d.get("t_meas_ns") is None:
+            raise LogFormatError(f"{path}: /hil/state (step {k}): a fresh measurement without t_meas_ns")
+
+
+def _check_records(
+    log: LogData, report: ReplayReport, tables: dict[str, dict[int, dict[str, Any]]], duplicates: list[str]
+) -> None:
+    """Every step that ran the method has each record it writes; nothing outside the timing records."""
+    timing = tables["/hil/timing"]
+    problems = list(duplicates)
+    ks = sorted(timing)
+    if ks != list(range(ks[0], ks[0] + len(ks))):
+        gaps = sorted(set(range(ks[0], ks[-1] + 1)) - set(ks))
+        problems.append(f"{len(gaps)} steps have no /hil/timing record (first: step {gaps[0]})")
+    for k in ks:
+        if timing[k]["mode"] not in CONTROL_MODES:
+            continue
+        for topic, table in tables.items():
+            if topic != "/hil/timing" and k not in table:
+                problems.append(f"step {k} ({timing[k]['mode']}): no {topic} record")
+    for topic, table in tables.items():
+        stray = sorted(set(table) - set(timing))
+        if stray:
+            problems.append(f"{len(stray)} {topic} records for steps without a timing record (first: step {stray[0]})")
+    report.checks["records_complete"] = not problems
+    report.stats["record_problems"] = len(problems)
+    for msg in problems[:10]:
+        report.failures.append(f"records: {msg}")
 
 
 def replay_log(path: str | Path | LogData, *, tolerance: float = 1e-6, max_failures: int = 20) -> ReplayReport:
@@ -119,13 +267,17 @@ def replay_log(path: str | Path | LogData, *, tolerance: float = 1e-6, max_failu
     """
     log = path if isinstance(path, LogData) else read_log(path)
     report = ReplayReport(path=log.path, tolerance=tolerance)
-    mc = log.meta("method_config")
-    hc = log.meta("harness_config")
-    if mc is None or hc is None:
-        raise ResdobError(f"{log.path}: no resdob method/harness config in the log metadata; not a resdob HIL log?")
-    mcfg = config_from_dict(MethodConfig, mc)
-    hcfg = config_from_dict(HarnessConfig, hc)
-    method = build_method(mcfg)
+    if not (isinstance(tolerance, int | float) and math.isfinite(tolerance) and tolerance >= 0):
+        raise ResdobError(f"replay: tolerance must be a finite number ≥ 0, got {tolerance!r}")
+    mcfg = _config(log, "method_config", MethodConfig)
+    hcfg = _config(log, "harness_config", HarnessConfig)
+    if not log.messages("/hil/timing"):
+        raise LogFormatError(f"{log.path}: no control steps (no /hil/timing records): an empty or cut log")
+    try:
+        method = build_method(mcfg)
+    except (ResdobError, TypeError, ValueError, KeyError, OverflowError) as err:
+        # config_from_dict does not check field types: a wrong one surfaces while building
+        raise LogFormatError(f"{log.path}: stored method_config is invalid: {str(err).splitlines()[0][:300]}") from err
     trainer = (
         ResidualTrainer(method.residual, hcfg.train_every, hcfg.train_batch)
         if method.residual is not None and hcfg.train_every > 0
@@ -133,21 +285,37 @@ def replay_log(path: str | Path | LogData, *, tolerance: float = 1e-6, max_failu
     )
     # real-time runs train the residual in a background thread: the log says when each
     # update's weights were swapped in, and replay swaps them in at those same steps
-    background = bool(log.meta("learn_in_background", False)) and trainer is not None
+    background = log.meta("learn_in_background", False) is True and trainer is not None
     swaps: dict[int, int] = {}
     learner = None
     snapshots: dict[int, Any] = {}
     if background:
         for m in log.messages("/hil/learning"):
-            if m.data.get("kind") == "residual_swap":
-                swaps[int(m.data["step"])] = int(m.data["n"])
+            lrec = _record(m, log.path)
+            if lrec["kind"] == "residual_swap":
+                if not _check("int", lrec.get("n")):
+                    raise LogFormatError(
+                        f"{log.path}: /hil/learning residual_swap (step {lrec['step']}): 'n' must be int"
+                    )
+                swaps[int(lrec["step"])] = int(lrec["n"])
         learner = copy.deepcopy(method.residual)
     submitted = 0
-    states = _by_step(log, "/hil/state")
-    noms = _by_step(log, "/hil/policy_action")
-    filt = _by_step(log, "/hil/filtered_action")
-    dobs = _by_step(log, "/hil/dob")
-    bars = _by_step(log, "/hil/barriers")
+    duplicates: list[str] = []
+    timing_by_step = _by_step(log, "/hil/timing", duplicates)
+    states = _by_step(log, "/hil/state", duplicates)
+    noms = _by_step(log, "/hil/policy_action", duplicates)
+    filt = _by_step(log, "/hil/filtered_action", duplicates)
+    dobs = _by_step(log, "/hil/dob", duplicates)
+    bars = _by_step(log, "/hil/barriers", duplicates)
+    tables = {"/hil/timing": timing_by_step, "/hil/state": states, "/hil/policy_action": noms}
+    tables["/hil/filtered_action"] = filt
+    if method.safety_filter is not None:
+        tables["/hil/barriers"] = bars
+    if method.observer is not None:
+        tables["/hil/dob"] = dobs
+    sizes = {"n": method.model.state_dim, "m": method.model.control_dim, "specs": len(method.specs)}
+    _check_shapes(log.path, {**tables, "/hil/barriers": bars, "/hil/dob": dobs}, sizes)
+    _check_records(log, report, tables, duplicates)
     maxd = {"u": 0.0, "d_hat": 0.0, "bound": 0.0, "barriers": 0.0}
     t0 = time.perf_counter()
     steps = sorted(states)
@@ -198,7 +366,7 @@ def replay_log(path: str | Path | LogData, *, tolerance: float = 1e-6, max_failu
             if d is None:
                 fail(f"step {k}: DOB method but no /hil/dob record")
                 continue
-            op = d.get("op", "update")
+            op = d.get("op") or "update"
             if op == "reset":
                 method.observer.reset(int(d["t_op_ns"]), x)
                 est = method.observer.estimate
@@ -241,9 +409,11 @@ def replay_log(path: str | Path | LogData, *, tolerance: float = 1e-6, max_failu
 
 def check_log(path: str | Path, *, tolerance: float = 1e-6, barrier_tol: float = 1e-3) -> ReplayReport:
     """:func:`replay_log` plus the safety and watchdog checks (see the module docstring)."""
+    if not (isinstance(barrier_tol, int | float) and math.isfinite(barrier_tol) and barrier_tol >= 0):
+        raise ResdobError(f"replay: barrier tolerance must be a finite number ≥ 0, got {barrier_tol!r}")
     log = read_log(path)
     report = replay_log(log, tolerance=tolerance)
-    hcfg = config_from_dict(HarnessConfig, log.meta("harness_config"))
+    hcfg = _config(log, "harness_config", HarnessConfig)
     cid = hcfg.controller_id
     period, stale = hcfg.period_ns, hcfg.stale_timeout_ns
     n_before = len(report.failures)
@@ -258,9 +428,8 @@ def check_log(path: str | Path, *, tolerance: float = 1e-6, barrier_tol: float =
     filt = _by_step(log, "/hil/filtered_action")
     min_h = math.inf
     feasible_steps = 0
-    for m in log.messages("/hil/barriers"):
-        k = int(m.data["step"])
-        h = _vec(m.data["h"])
+    for k, bar in _by_step(log, "/hil/barriers").items():
+        h = _vec(bar["h"])
         if k in filt and filt[k]["feasible"] and h.size:
             feasible_steps += 1
             min_h = min(min_h, float(h.min()))
@@ -273,16 +442,19 @@ def check_log(path: str | Path, *, tolerance: float = 1e-6, barrier_tol: float =
     host_rx = Codec(controller_id=cid, accept=CAR_TX)
     car_rx = Codec(controller_id=cid, accept=HOST_TX)
     events: list[tuple[TimeNs, int, str, Any]] = []  # (t, order, kind, payload); rx before tx at equal t
+    estop_id = host_rx.bus_id("ESTOP")
     for m in log.messages("/can/rx"):
-        fr = CanFrame.from_json(m.data)
+        fr = _frame(m, log.path)
         try:
             dec = host_rx.decode(fr)
         except FrameRejected:
+            if fr.arbitration_id == estop_id and not fr.is_extended_id:
+                events.append((fr.t_ns, 0, "car_estop", None))  # a mangled e-stop frame is still an e-stop
             continue
         events.append((fr.t_ns, 0, "rx", dec))
     report.checks["tx_frames_decode"] = True
     for m in log.messages("/can/tx"):
-        fr = CanFrame.from_json(m.data)
+        fr = _frame(m, log.path)
         try:
             dec = car_rx.decode(fr)
         except FrameRejected as err:
@@ -290,9 +462,14 @@ def check_log(path: str | Path, *, tolerance: float = 1e-6, barrier_tol: float =
             continue
         events.append((fr.t_ns, 1, "tx", dec))
     events.sort(key=lambda e: (e[0], e[1]))
-    for name in ("never_drove_stale", "stale_reaction", "estop_respected", "car_estop_reaction"):
+    for name in ("never_drove_stale", "stale_reaction", "estop_respected", "car_estop_reaction", "certified_only"):
         report.checks[name] = True
     timing = log.messages("/hil/timing")
+    step_t = [m.log_time_ns for m in timing]
+    step_k = [int(_record(m, log.path)["step"]) for m in timing]
+    has_filter = bool(log.messages("/hil/barriers")) or any(
+        f.get("solver") not in (None, "none") for f in filt.values()
+    )
     start = timing[0].log_time_ns if timing else (events[0][0] if events else 0)
     last = dict.fromkeys(TELEMETRY, start)  # "never received" counts from the start of the run
     episode: dict[str, Any] | None = None  # an open stale-telemetry episode
@@ -315,6 +492,10 @@ def check_log(path: str | Path, *, tolerance: float = 1e-6, barrier_tol: float =
                     "stale_reaction",
                     f"telemetry stale from {episode['t'] / 1e9:.3f} s but no brake + e-stop within one period",
                 )
+        if kind == "car_estop":
+            if car_estop_at is None:
+                car_estop_at = t
+            continue
         if kind == "rx":
             if dec.name in TELEMETRY:
                 last[dec.name] = t
@@ -324,6 +505,17 @@ def check_log(path: str | Path, *, tolerance: float = 1e-6, barrier_tol: float =
                 car_estop_at = t
             continue
         if dec.name == "VESC_SET_RPM" and abs(dec["erpm"]) > 0:
+            i = bisect.bisect_right(step_t, t) - 1
+            at = step_k[i] if i >= 0 else None
+            if at is None or at not in filt:
+                fail(
+                    "certified_only", f"t={t / 1e9:.3f} s: SET_RPM {dec['erpm']:.0f} outside a step that ran the method"
+                )
+            elif has_filter and not filt[at]["feasible"]:
+                fail(
+                    "certified_only",
+                    f"step {at}: SET_RPM {dec['erpm']:.0f} sent for an action the filter did not certify",
+                )
             if age(t) > stale:
                 fail(
                     "never_drove_stale",

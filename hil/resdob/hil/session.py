@@ -24,6 +24,7 @@ from resdob.core import InvalidInputError, ManualClock, MonotonicClock, config_t
 from resdob.hil.agent import OnCarAgent, PolicyConfig, load_policy_checkpoint
 from resdob.hil.emulator import CarEmulator, EmulatorConfig, FaultPlan
 from resdob.hil.harness import Harness, HarnessConfig, NotArmedError, StepOutcome, run_lockstep, run_realtime
+from resdob.hil.limits import check_range
 from resdob.hil.log import McapRecorder
 from resdob.hil.methods import MethodConfig, WorldConfig, build_method, build_plant
 from resdob.hil.task import CommuteTask
@@ -31,6 +32,8 @@ from resdob.hil.transport import CanBusTransport
 from resdob.sim import arena
 
 LOG_FORMAT = 1
+MAX_DURATION_S = 7 * 24 * 3600.0
+"""Longest run a session accepts (a week): ``--duration inf`` or ``1e30`` is a typo, not a plan."""
 
 STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 """Signals that end a run cleanly: between two periods, then brake, ESTOP and a finished log."""
@@ -74,6 +77,11 @@ class SessionSpec:
     emulate: bool = True
     lockstep: bool = True
     duration_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        check_range("SessionSpec", "duration_s", self.duration_s, 1e-3, MAX_DURATION_S, " s")
+        if not self.interface:
+            raise InvalidInputError("SessionSpec: interface must be named (virtual, socketcan, ...)")
 
     @property
     def learn_in_background(self) -> bool:

@@ -376,7 +376,10 @@ class McapReplayTransport(Transport):
         self.path = Path(path)
         self._gate = clock is not None
         self.log = read_log(self.path, strict=strict)
-        self._frames = [CanFrame.from_json(m.data) for m in self.log.messages("/can/rx")]
+        try:
+            self._frames = [CanFrame.from_json(m.data) for m in self.log.messages("/can/rx")]
+        except (KeyError, TypeError, ValueError, InvalidInputError) as err:
+            raise ResdobError(f"{self.path}: a /can/rx record is not a CAN frame ({err})") from err
         self._next = 0
         self.sent: list[CanFrame] = []
 

@@ -68,15 +68,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _run(args: argparse.Namespace) -> dict[str, Any]:
-    from resdob.core import InvalidInputError
     from resdob.hil.agent import PolicyConfig
     from resdob.hil.emulator import EmulatorConfig, FaultPlan
     from resdob.hil.harness import HarnessConfig
     from resdob.hil.methods import MethodConfig, WorldConfig
     from resdob.hil.session import SessionSpec, run_session
 
-    if not args.duration > 0:
-        raise InvalidInputError(f"--duration must be > 0, got {args.duration}")
     spec = SessionSpec(
         method=config_from_args(MethodConfig, args),
         harness=config_from_args(HarnessConfig, args),

@@ -59,8 +59,9 @@ def _given_flags(args: argparse.Namespace) -> list[str]:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Train, show progress, write the run directory; return the summary."""
     from resdob.app import training as tr
+    from resdob.app.validate import output_dir
 
-    out: Path = args.out
+    out: Path = output_dir(args.out)
     if args.resume:
         cfg = tr.load_config(out)
         extra = [n for n in _given_flags(args) if n != "steps"]
