@@ -200,7 +200,8 @@ class Transport(abc.ABC):
             return frame
         now = self.clock.now_ns()
         # a bus time later than now (a skewed or spoofed stamp) must not make a frame look fresh
-        return frame.with_time(min(frame.t_ns, now) if self.bus_timestamps else now)
+        t = min(frame.t_ns, now) if self.bus_timestamps else now
+        return frame if t == frame.t_ns else frame.with_time(t)
 
     def close(self) -> None:
         """Close the driver (idempotent)."""

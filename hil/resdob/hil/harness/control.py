@@ -132,6 +132,8 @@ class Harness:
             transport.taps.append(recorder.frame)
         self.codec = Codec(controller_id=self.config.controller_id, accept=CAR_TX)
         self._estop_id = self.codec.bus_id("ESTOP")
+        # (extended, id) of every frame the car may send: anything else is counted without decoding
+        self._car_ids = frozenset((bool(self.codec.message(n).is_extended_frame), self.codec.bus_id(n)) for n in CAR_TX)
         self.stats = HarnessStats()
         self.telemetry = TelemetryTracker(self.config)
         self._period = self.config.period_ns
@@ -247,8 +249,12 @@ class Harness:
         if invalid:
             self._invalid_seen += invalid
             self._reject(t_ns, "bad_id", f"{invalid} frames with an id outside its format", events, invalid)
+        unknown = 0
         for frame in frames:
             car_estop = frame.arbitration_id == self._estop_id and not frame.is_extended_id
+            if (frame.is_extended_id, frame.arbitration_id) not in self._car_ids:
+                unknown += 1  # a babbling node's flood costs a set lookup per frame, not a decode
+                continue
             try:
                 dec = self.codec.decode(frame)
             except FrameRejected as err:
@@ -268,6 +274,8 @@ class Harness:
                 self._trip(t_ns, "car_estop", "the car reported an e-stop", events)
             if dec.name == "POSE":
                 self._fresh_this_step = True
+        if unknown:
+            self._reject(t_ns, "unknown_id", f"{unknown} frames on ids the car does not send", events, unknown)
         self.stats.telemetry_gaps = self.telemetry.gaps
         if self._fresh_this_step:
             self._pose_read_ns = self.clock.now_ns()

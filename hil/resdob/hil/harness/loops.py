@@ -10,6 +10,7 @@ period's work and only when the next period is not due yet.
 from __future__ import annotations
 
 import gc
+import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -78,16 +79,25 @@ def run_lockstep(
     return report
 
 
+SWITCH_INTERVAL_S = 0.0005
+"""GIL switch interval inside the real-time loop: a busy thread (the emulator, a learner, a babbling
+bus) hands the interpreter back within this long instead of Python's default 5 ms."""
+
+
 @contextmanager
 def managed_gc() -> Iterator[None]:
-    """No automatic collections inside; the start-up heap frozen out of later ones; restored after."""
+    """No automatic collections inside; the start-up heap frozen out of later ones; a short GIL
+    switch interval; all restored after."""
     was_enabled = gc.isenabled()
+    interval = sys.getswitchinterval()
     gc.collect()
     gc.freeze()
     gc.disable()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     try:
         yield
     finally:
+        sys.setswitchinterval(interval)
         gc.unfreeze()
         if was_enabled:
             gc.enable()

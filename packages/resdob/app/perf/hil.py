@@ -9,12 +9,19 @@ the monotonic clock. Two latencies are reported:
 * *telemetry age at command*: from the emulator sending that POSE to the
   SET_RPM, which also includes waiting for the next 100 Hz tick (0–10 ms by
   design of a fixed-rate loop sampling 50 Hz telemetry).
+
+The control step time (one period's compute) is reported up to p99.9, with the
+bus idle and under a sustained flood of 4 000 junk frames/s from a third node
+on the bus (a babbling device): the harness's bounded drain and managed garbage
+collection are what keep its tail bounded there.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 import uuid
+from typing import Any
 
 import numpy as np
 
@@ -28,7 +35,29 @@ def _pct(name: str, unit: str, per_run: list[float], target: float | None = None
     return Measurement.from_samples(per_run, suite=SUITE, name=name, unit=unit, target=target, note=note)
 
 
-def _realtime_run(seconds: float) -> dict[str, float]:
+FLOOD_FRAMES_PER_S = 4000
+
+
+def _flood(ch: str, frames_per_s: float, stop: threading.Event, sent: list[int]) -> None:
+    """A babbling node: junk frames on an unknown id at ``frames_per_s``, paced by the monotonic clock."""
+    from resdob.core import MonotonicClock
+    from resdob.firmware_bridge import CanFrame
+    from resdob.hil.transport import CanBusTransport
+
+    clock = MonotonicClock()
+    with CanBusTransport("virtual", ch, clock=clock) as bus:
+        t0 = clock.now_ns()
+        n = 0
+        while not stop.is_set():
+            due = int((clock.now_ns() - t0) * frames_per_s / 1e9)
+            for _ in range(min(due - n, 64)):
+                bus.send(CanFrame(0x7F0, bytes([n & 0xFF]), False))
+                n += 1
+            time.sleep(0.0005)
+        sent.append(n)
+
+
+def _realtime_run(seconds: float, flood_frames_per_s: float = 0.0) -> dict[str, Any]:
     from resdob.core import MonotonicClock
     from resdob.firmware_bridge import CanFrame
     from resdob.hil.emulator import CarEmulator, EmulatorConfig
@@ -42,7 +71,9 @@ def _realtime_run(seconds: float) -> dict[str, float]:
     host = CanBusTransport("virtual", ch, clock=clock)
     car = CanBusTransport("virtual", ch, clock=clock)
     task = CommuteTask()
-    harness = Harness(host, build_method(MethodConfig(), task), clock, HarnessConfig(rate_hz=100.0), task=task)
+    # a measurement, not a field run: no deadline e-stop, so every period runs the method
+    cfg = HarnessConfig(rate_hz=100.0, deadline_budget=10_000)
+    harness = Harness(host, build_method(MethodConfig(), task), clock, cfg, task=task)
     emu = CarEmulator(car, build_plant(WorldConfig()), clock, EmulatorConfig())
     pose_id = emu.codec.bus_id("POSE")
     pose_sent: dict[int, int] = {}
@@ -60,11 +91,21 @@ def _realtime_run(seconds: float) -> dict[str, float]:
             if ctr in pose_sent:
                 ages.append(out.sent[0].t_ns - pose_sent[ctr])
 
+    stop = threading.Event()
+    flood_sent: list[int] = []
+    flooder = threading.Thread(target=_flood, args=(ch, flood_frames_per_s, stop, flood_sent), daemon=True)
     emu.start()
+    if flood_frames_per_s > 0:
+        flooder.start()
     try:
-        time.sleep(0.05)
+        t_wait = time.monotonic() + 5.0
+        while emu.stats.telemetry_sent == 0 and time.monotonic() < t_wait:  # the car is up: telemetry flows
+            time.sleep(0.001)
         report = run_realtime(harness, int(seconds * 1e9), on_step=on_step)
     finally:
+        stop.set()
+        if flooder.is_alive():
+            flooder.join(timeout=5.0)
         emu.stop()
         harness.shutdown()
         host.close()
@@ -81,8 +122,16 @@ def _realtime_run(seconds: float) -> dict[str, float]:
         "age_p50": float(np.percentile(age, 50)) if age.size else float("nan"),
         "age_p99": float(np.percentile(age, 99)) if age.size else float("nan"),
         "compute_p50": float(np.percentile(comp, 50)),
+        "compute_p99": float(np.percentile(comp, 99)),
+        "compute_p999": float(np.percentile(comp, 99.9)),
+        "compute_max": float(comp.max()),
         "missed": float(report.deadline_missed),
         "steps": float(report.steps),
+        "driving": float(harness.stats.drive_steps),
+        "flood_sent": float(sum(flood_sent)),
+        "dropped": float(harness.stats.dropped_frames),
+        "rejected": float(sum(harness.stats.rejected.values())),
+        "estop": harness.stats.estop_reason or "",
     }
 
 
@@ -190,6 +239,21 @@ def run(quick: bool) -> list[Measurement]:
         )
     )
     out.append(_pct("deadline misses per run", "count", [r["missed"] for r in runs], note=note))
+    for key, label in (("compute_p50", "p50"), ("compute_p999", "p99.9"), ("compute_max", "max")):
+        out.append(_pct(f"control step {label} @100 Hz", "us", [r[key] for r in runs], note=note))
+
+    flooded = [_realtime_run(2.0 if quick else 5.0, FLOOD_FRAMES_PER_S) for _ in range(1 if quick else 3)]
+    f0 = flooded[0]
+    fnote = (
+        f"{FLOOD_FRAMES_PER_S} junk frames/s from a third node on the in-process virtual bus (its sends and the "
+        f"emulator's reads share the GIL with the loop) ({f0['flood_sent']:.0f} sent, {f0['rejected']:.0f} "
+        f"rejected, {f0['dropped']:.0f} dropped unread in run 1); {f0['driving']:.0f}/{f0['steps']:.0f} periods drove"
+    )
+    for key, label in (("compute_p50", "p50"), ("compute_p99", "p99"), ("compute_p999", "p99.9")):
+        target = 10_000.0 if key == "compute_p999" else None  # within one 100 Hz period
+        out.append(_pct(f"control step {label} under flood @100 Hz", "us", [r[key] for r in flooded], target, fnote))
+    out.append(_pct("control step max under flood @100 Hz", "us", [r["compute_max"] for r in flooded], note=fnote))
+    out.append(_pct("deadline misses per run under flood", "count", [r["missed"] for r in flooded], note=fnote))
 
     import tempfile
     from pathlib import Path
