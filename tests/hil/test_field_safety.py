@@ -188,3 +188,21 @@ def test_the_realtime_loop_runs_without_automatic_gc_and_restores_it(rig_factory
     assert report.gc_collections == report.steps  # every period had idle time for a young collection
     assert gc.isenabled() and gc.get_freeze_count() == 0
     assert np.all(np.isfinite(rig.harness.stats.compute_ns))
+
+
+def test_starting_inside_the_hazard_margin_brakes_instead_of_sending_the_uncertified_action(tmp_path) -> None:
+    """The real RES-DOB-CBF filter, the car started inside the hazard: every drive command was certified."""
+    from resdob.hil.emulator import EmulatorConfig
+    from resdob.hil.log import read_log
+    from resdob.hil.replay import check_log
+    from resdob.hil.session import SessionSpec, run_session
+
+    log = tmp_path / "inside.mcap"
+    summary = run_session(SessionSpec(emulator=EmulatorConfig(x0=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)), duration_s=1.0), log)
+    assert summary["harness"]["uncertified"] > 0 and summary["modes"]["braking"] > 0
+    data = read_log(log)
+    infeasible = {m.data["step"] for m in data.messages("/hil/filtered_action") if not m.data["feasible"]}
+    braking = {m.data["step"] for m in data.messages("/hil/timing") if m.data["mode"] == "braking"}
+    assert infeasible and infeasible == braking
+    rep = check_log(log)
+    assert rep.checks["certified_only"] and rep.checks["records_complete"]

@@ -166,7 +166,7 @@ def _training_run(seconds: float, checkpoint: str, worker: str) -> dict[str, flo
     from resdob.hil.session import SessionSpec, run_session
 
     spec = SessionSpec(
-        harness=HarnessConfig(train_every=10),
+        harness=HarnessConfig(train_every=10, deadline_budget=10_000),  # measure, do not e-stop
         policy=PolicyConfig(policy=f"checkpoint:{checkpoint}", train=True, update_every=100, worker=worker),  # type: ignore[arg-type]
         lockstep=False,
         duration_s=seconds,
