@@ -482,8 +482,10 @@ def check_log(path: str | Path, *, tolerance: float = 1e-6, barrier_tol: float =
 
     for t, _, kind, dec in events:
         t_stale = min(last.values()) + stale
-        if episode is None and t_stale < t:
-            episode = {"t": t_stale, "brake": False, "estop": False, "judged": False}
+        # frames keep their bus time, so some predate the first period: staleness is judged from
+        # the first period on (before it the harness sent nothing, and could not react)
+        if episode is None and t_stale < t and t >= start:
+            episode = {"t": max(t_stale, start), "brake": False, "estop": False, "judged": False}
             stale_episodes += 1
         if episode is not None and not episode["judged"] and t > episode["t"] + period:
             episode["judged"] = True
