@@ -123,7 +123,11 @@ def test_flood_and_protocol_faults_from_the_car(rig_factory) -> None:
     )
     rig.run(1.5)
     st = rig.harness.stats
-    assert st.rejected["bad_dlc"] == 3 and st.rejected["unknown_id"] == 5 + 3000
+    # the harness reads a bounded number of frames per period: the rest of the flood is dropped
+    # unread and counted (issue 20), so every junk frame is either rejected or dropped
+    assert st.rejected["bad_dlc"] == 3
+    assert st.rejected["unknown_id"] + st.dropped_frames == 5 + 3000
+    assert st.dropped_frames > 0
     fw = rig.emulator.stats.firmware
     assert fw["rx_accepted"] == rig.host_bus.stats.tx and fw["rx_unknown_id"] == 0
 

@@ -5,9 +5,12 @@ Every run writes raw CAN frames (``/can/rx``, ``/can/tx``) and decoded topics
 JSON Schemas, so a log opens in Foxglove as is. Log times are the harness
 clock's integer nanoseconds.
 
-Crash safety: the writer closes its chunk at least every ``flush_interval_ns``
-of log time and flushes the file, so a crash or ``kill -9`` loses at most that
-much; Ctrl-C (``KeyboardInterrupt``) goes through ``close`` and loses nothing.
+Crash safety: a recording never destroys an existing file. It is written to
+a new ``FILE.<random>.partial`` beside the target and renamed onto ``FILE``
+only when it is closed after a run; a run that never started removes it. The
+writer closes its chunk at least every ``flush_interval_ns`` of log time and
+flushes the file, so a crash or ``kill -9`` leaves the ``.partial`` file
+readable up to at most that much before the end.
 :func:`read_log` reads such a file up to its last complete chunk and says
 exactly how far it got.
 """
@@ -15,14 +18,16 @@ exactly how far it got.
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 import threading
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Final
 
-from mcap.records import Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Footer, Message, Metadata
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from resdob.core import ResdobError, TimeNs, json_dumps, json_float
@@ -30,6 +35,17 @@ from resdob.firmware_bridge import CanFrame
 
 PROFILE: Final = "resdob-hil"
 METADATA_NAME: Final = "resdob"
+
+MAX_CHUNK_BYTES: Final = 64 * 2**20
+"""Largest decompressed chunk a log may declare (the recorder writes 512 KiB chunks)."""
+MIN_DECOMPRESSED_CAP: Final = 256 * 2**20
+DECOMPRESSION_RATIO_CAP: Final = 50
+"""A log may decompress to at most max(256 MiB, 50 × its file size) (resdob logs compress about 4.5×)."""
+
+
+class LogFormatError(ResdobError):
+    """A log whose content is not what a resdob log holds (wrong types, bad JSON, no steps)."""
+
 
 _NUM = {"type": ["number", "string"], "description": "non-finite values are the strings inf, -inf, nan"}
 _VEC = {"type": "array", "items": _NUM}
@@ -146,7 +162,7 @@ class McapRecorder:
     """Writes a run log; use as a context manager or call :meth:`close`.
 
     Args:
-        path: Output ``.mcap`` file (overwritten).
+        path: Output ``.mcap`` file (replaced only once :meth:`close` keeps the recording).
         metadata: Run configuration (method, rates, arena, component configs),
             stored as the ``resdob`` metadata record, each value JSON-encoded.
         chunk_size: Uncompressed chunk size that closes a chunk (bytes).
@@ -163,8 +179,15 @@ class McapRecorder:
         flush_interval_ns: TimeNs = 1_000_000_000,
     ) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        if self.path.is_dir():
+            raise ResdobError(f"cannot record to {self.path}: it is a directory (give a file name)")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f"{self.path.name}.", suffix=".partial")
+        except OSError as err:
+            raise ResdobError(f"cannot record to {self.path}: {err.strerror or err}") from err
+        self.partial_path = Path(tmp)
+        self._file: IO[bytes] = os.fdopen(fd, "wb")
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="resdob")
         self._channels: dict[str, int] = {}
@@ -203,20 +226,48 @@ class McapRecorder:
         """Transport tap: log a raw frame on ``/can/rx`` or ``/can/tx``."""
         self.write(f"/can/{direction}", frame.t_ns, frame.to_json())
 
-    def close(self) -> None:
-        """Finish the file (summary, footer); idempotent."""
+    def close(self, keep: bool = True) -> None:
+        """Finish the file (summary, footer) and rename it onto :attr:`path`; idempotent.
+
+        Args:
+            keep: ``False`` deletes the recording instead (a run that never started must
+                not replace a log of the same name).
+
+        Raises:
+            ResdobError: The finished file could not be renamed (it stays at :attr:`partial_path`).
+        """
+        if not self._finish():
+            return
+        if not keep:
+            self.partial_path.unlink(missing_ok=True)
+            return
+        try:
+            os.replace(self.partial_path, self.path)
+        except OSError as err:
+            raise ResdobError(
+                f"cannot move the finished log onto {self.path}: {err.strerror or err}; it is at {self.partial_path}"
+            ) from err
+
+    def _finish(self) -> bool:
+        """Write the summary and footer and close the file; ``False`` if that was done before."""
         with self._lock:
             if self._closed:
-                return
+                return False
             self._closed = True
-            self._writer.finish()
-            self._file.close()
+            try:
+                self._writer.finish()
+            finally:
+                self._file.close()
+        return True
 
     def __enter__(self) -> McapRecorder:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:  # an error inside: the finished recording stays at partial_path, the target untouched
+            self._finish()
 
 
 class LogMessage:
@@ -238,10 +289,14 @@ class LogMessage:
             ResdobError: The payload is not valid JSON (a corrupt log the CRCs did not catch).
         """
         if self._data is None:
+            where = f"message on {self.topic} at log time {self.log_time_ns} ns"
             try:
-                self._data = json.loads(self._raw)
-            except ValueError as err:
-                raise ResdobError(f"corrupt message on {self.topic} at log time {self.log_time_ns} ns: {err}") from err
+                data = json.loads(self._raw)
+            except (ValueError, RecursionError) as err:
+                raise LogFormatError(f"corrupt {where}: {type(err).__name__}: {str(err)[:200]}") from err
+            if not isinstance(data, dict):
+                raise LogFormatError(f"corrupt {where}: a JSON {type(data).__name__}, not an object")
+            self._data = data
         return self._data
 
     def __repr__(self) -> str:
@@ -299,9 +354,18 @@ class LogData:
         return self.topics.get(topic, [])
 
     def meta(self, key: str, default: Any = None) -> Any:
-        """A ``resdob`` metadata value, JSON-decoded."""
+        """A ``resdob`` metadata value, JSON-decoded.
+
+        Raises:
+            LogFormatError: The stored value is not JSON.
+        """
         raw = self.metadata.get(METADATA_NAME, {}).get(key)
-        return default if raw is None else json.loads(raw)
+        if raw is None:
+            return default
+        try:
+            return json.loads(raw)
+        except (ValueError, TypeError, RecursionError) as err:
+            raise LogFormatError(f"{self.path}: metadata {key!r} is not valid JSON ({type(err).__name__})") from err
 
     @property
     def message_count(self) -> int:
@@ -314,21 +378,30 @@ class LogData:
         return iter(sorted(allm, key=lambda m: m.log_time_ns))
 
 
-def read_log(path: str | Path, *, strict: bool = True) -> LogData:
-    """Read a run log, validating chunk CRCs.
+def read_log(path: str | Path, *, strict: bool = True, max_decompressed_bytes: int | None = None) -> LogData:
+    """Read a run log, validating chunk CRCs and bounding what it may decompress to.
 
     Args:
         path: The ``.mcap`` file.
         strict: Raise :class:`LogReadError` on a truncated/corrupt file; with
             ``False``, return what was read with ``error`` set.
+        max_decompressed_bytes: Refuse a log whose chunks declare more than this in
+            total (default: max(256 MiB, 50 × the file size)); no chunk may declare
+            more than 64 MiB. A compression bomb is refused before it is inflated.
 
     Raises:
-        LogReadError: The file ends early, fails a CRC, or holds bad JSON.
+        LogReadError: The file ends early, fails a CRC, or declares too much data.
     """
     p = Path(path)
     if not p.is_file():
         raise ResdobError(f"{p}: no such log file")
     size = p.stat().st_size
+    cap = (
+        max(MIN_DECOMPRESSED_CAP, DECOMPRESSION_RATIO_CAP * size)
+        if max_decompressed_bytes is None
+        else max_decompressed_bytes
+    )
+    inflated = 0
     out = LogData(path=p)
     channels: dict[int, str] = {}
     last_t: TimeNs | None = None
@@ -336,21 +409,26 @@ def read_log(path: str | Path, *, strict: bool = True) -> LogData:
     good = 0
     with open(p, "rb") as fh:
         try:
-            for rec in StreamReader(fh, validate_crcs=True, record_size_limit=256 * 2**20).records:
+            for outer in StreamReader(fh, validate_crcs=True, record_size_limit=256 * 2**20, emit_chunks=True).records:
                 good = fh.tell()
-                if isinstance(rec, Channel):
-                    channels[rec.id] = rec.topic
-                elif isinstance(rec, Message):
-                    topic = channels.get(rec.channel_id)
-                    if topic is None:
-                        raise ResdobError(f"message on undeclared channel {rec.channel_id}")
-                    out.topics.setdefault(topic, []).append(LogMessage(topic, int(rec.log_time), rec.data))
-                    last_t = int(rec.log_time)
-                    count += 1
-                elif isinstance(rec, Metadata):
-                    out.metadata[rec.name] = dict(rec.metadata)
-                elif isinstance(rec, Schema | Footer):
-                    out.complete = out.complete or isinstance(rec, Footer)
+                if isinstance(outer, Chunk):
+                    if outer.compression not in ("zstd", ""):
+                        # lz4 inflates without a bound on its output: resdob logs never use it
+                        raise ResdobError(f"chunk compression {outer.compression!r} is not accepted (zstd or none)")
+                    inflated += outer.uncompressed_size
+                    if outer.uncompressed_size > MAX_CHUNK_BYTES or inflated > cap:
+                        raise ResdobError(
+                            f"chunks declare {inflated} bytes decompressed (at most {cap} for this file, "
+                            f"{MAX_CHUNK_BYTES} per chunk): refused before inflating"
+                        )
+                    inner: list[Any] = breakup_chunk(outer, validate_crc=True)
+                else:
+                    inner = [outer]
+                for rec in inner:
+                    _take(rec, channels, out)
+                    if isinstance(rec, Message):
+                        last_t = int(rec.log_time)
+                        count += 1
         except Exception as err:  # mcap raises EndOfFile, CRC, magic, struct and zstd errors
             cause = type(err).__name__ + (f": {err}" if str(err) else "")
             if isinstance(err, EOFError) or type(err).__name__ == "EndOfFile":
@@ -360,3 +438,20 @@ def read_log(path: str | Path, *, strict: bool = True) -> LogData:
                 raise error from err
             out.error = error
     return out
+
+
+def _take(rec: Any, channels: dict[int, str], out: LogData) -> None:
+    """File one record of a log into ``out``."""
+    if isinstance(rec, Channel):
+        channels[rec.id] = rec.topic
+    elif isinstance(rec, Message):
+        topic = channels.get(rec.channel_id)
+        if topic is None:
+            raise ResdobError(f"message on undeclared channel {rec.channel_id}")
+        out.topics.setdefault(topic, []).append(LogMessage(topic, int(rec.log_time), rec.data))
+    elif isinstance(rec, Metadata):
+        if not all(isinstance(k, str) and isinstance(v, str) for k, v in rec.metadata.items()):
+            raise ResdobError(f"metadata record {rec.name!r} holds non-text entries")
+        out.metadata[rec.name] = dict(rec.metadata)
+    elif isinstance(rec, Footer):
+        out.complete = True
