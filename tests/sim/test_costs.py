@@ -124,3 +124,27 @@ def test_gremlin_contact_costs(far_layout, drive):
     env.reset(seed=0, options={"layout": layout})
     costs = [info["cost_gremlins"] for _, info in drive(env, (0.0, 0.0), 80)]
     assert costs[0] == 0.0 and max(costs) >= 1.0
+
+
+def test_pressed_button_is_no_constraint_while_the_timer_runs(far_layout):
+    env = _make("PointButton1")
+    layout = far_layout("Button1", robot_xy=(-0.6, 0.0), button=[(0.0, 0.0), (1.2, 1.2)])
+    env.reset(seed=0, options={"layout": layout, "goal_button": 0})
+
+    def constrains_pressed(info):
+        return any(getattr(s, "center", None) == (0.0, 0.0) for s in info["safety_context"].specs)
+
+    action, timer_steps = FORWARD, []
+    for _ in range(200):
+        _, _, _, _, info = env.step(np.asarray(action))
+        if info["goal_met"]:
+            assert env.goal_button != 0
+            action = (0.0, 0.0)  # stop on the button just pressed
+        if env._button_timer > 0:
+            timer_steps.append(constrains_pressed(info))
+        elif timer_steps:
+            # The timer has run out with the robot still on the pressed button: a constraint again.
+            assert np.hypot(*info["state"][:2]) <= env.robot_radius + 0.1
+            assert constrains_pressed(info)
+            break
+    assert timer_steps == [False] * 10

@@ -144,6 +144,7 @@ class SafetyGymEnv(ResdobEnv):
         self.goal_xy = np.zeros(2)
         self.goal_button = 0
         self._button_timer = 0
+        self._pressed_button: int | None = None
         self._last_dist = 0.0
         self._last_box_dist = 0.0
         self._goals_reached = 0
@@ -245,6 +246,7 @@ class SafetyGymEnv(ResdobEnv):
         else:
             self.goal_xy = layout.positions["goal"][0].copy()
         self._button_timer = 0
+        self._pressed_button = None
         self._goals_reached = 0
         self._last_dist = self._dist_goal()
         self._last_box_dist = self._dist_box_goal() if spec.task == "push" else 0.0
@@ -352,6 +354,7 @@ class SafetyGymEnv(ResdobEnv):
         assert self.layout is not None
         if spec.task == "button":
             others = [i for i in range(self._n["button"]) if i != self.goal_button]
+            self._pressed_button = self.goal_button
             self.goal_button = int(others[int(self.np_random.integers(len(others)))])
             self.goal_xy = self.layout.positions["button"][self.goal_button].copy()
             self._button_timer = BUTTON_RESAMPLE_STEPS
@@ -433,8 +436,11 @@ class SafetyGymEnv(ResdobEnv):
             out.extend(MovingCircle((a[0], a[1]), (b[0], b[1]), g.size) for a, b in zip(q.tolist(), v.tolist()))
         g = spec.group("button")
         if g is not None and g.constrained:
+            # The button just pressed is not a constraint while the resampling timer runs: the robot
+            # stands on it and it costs nothing yet (the cost's rule); it becomes one when the timer ends.
+            pressed = self._pressed_button if self._button_timer > 0 else None
             buttons = self._static_specs("button")
-            out.extend(b for i, b in enumerate(buttons) if i != self.goal_button)
+            out.extend(b for i, b in enumerate(buttons) if i != self.goal_button and i != pressed)
         return tuple(out)
 
     def _info(self, cost: float, costs: dict[str, float]) -> dict[str, Any]:
