@@ -10,12 +10,38 @@ import pytest
 from resdob.app.cli import main
 
 
-def test_verify_dob_bound_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_verify_dob_bound_fails_on_the_running_system_unless_narrowed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # the default γ does not cover the observer's error under the paper's disturbances: not covered, exit 1
     code = main(["verify", "dob-bound", "--robot", "point", "--no-sweep", "--out", str(tmp_path), "--json"])
+    assert code == 1
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert not summary["passed"] and summary["exit_code"] == 1
+    audit = json.loads((tmp_path / "report.json").read_text())["checks"][1]
+    assert not audit["passed"] and audit["result"].startswith("NOT COVERED")
+    m = audit["details"]["measured"]
+    assert m["max ‖d̂ − d‖"] > m["filter γ"] and m["max ‖d̂ − d‖"] <= m["derived γ"]
+    # narrowing the claim to the declared class: reported, not failed
+    code = main(
+        [
+            "verify",
+            "dob-bound",
+            "--robot",
+            "point",
+            "--no-sweep",
+            "--claim",
+            "declared",
+            "--out",
+            str(tmp_path),
+            "--json",
+        ]
+    )
     assert code == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["passed"] and summary["command"] == "verify"
     rep = json.loads((tmp_path / "report.json").read_text())
+    assert "NOT COVERED" in rep["checks"][1]["result"]
     names = [c["name"] for c in rep["checks"]]
     assert names == ["point observer", "point plant: declared class vs measured"]
     check = rep["checks"][0]

@@ -143,8 +143,12 @@ def _believed(model: Any, residual: ResidualModel | None, x: np.ndarray, u: np.n
 def _measure(
     robot: str, model: Any, residual: ResidualModel | None, s: ClassSettings, driver: str, seed: int
 ) -> dict[str, float]:
-    """θ (max ‖d_s‖), Λ (max ‖d̄ − d_s(t)‖ over the next hold, both ends) and the speed range of one run."""
+    """θ (max ‖d_s‖), Λ (max ‖d̄ − d_s(t)‖ over the next hold, both ends) and the speed range of one run.
+
+    With a residual also the jump over the visited states (``Δg`` is a network: no vertex argument).
+    """
     from resdob.dynamics import BatchPlant
+    from resdob.estimation import input_jump_bound
 
     rng = np.random.default_rng(seed)
     n = s.envs
@@ -162,6 +166,7 @@ def _measure(
     u_prev = np.zeros((n, model.control_dim))
     theta = lag = 0.0
     v_lo, v_hi = math.inf, -math.inf
+    visited: list[np.ndarray] = []
     for k in range(s.steps):
         u = drive(k, n)
         x = plant.state
@@ -176,7 +181,12 @@ def _measure(
         v_lo, v_hi = min(v_lo, float(x1[:, 3].min())), max(v_hi, float(x1[:, 3].max()))
         obs.update((k + 1) * dt_ns, x1, u)
         u_prev = u
-    return {"theta": theta, "lag": lag, "v_min": v_lo, "v_max": v_hi}
+        if residual is not None and k % 5 == 0:
+            visited.append(x1.copy())
+    out = {"theta": theta, "lag": lag, "v_min": v_lo, "v_max": v_hi}
+    if residual is not None:
+        out["jump"] = input_jump_bound(model, s.dob_channels, np.concatenate(visited), residual)
+    return out
 
 
 def derive_disturbance_class(
@@ -205,6 +215,8 @@ def derive_disturbance_class(
     corners = np.zeros((2, 6))
     corners[:, 3] = v_env
     jump = input_jump_bound(model, s.dob_channels, corners, residual)
+    if residual is not None:
+        jump = s.margin * max(jump, *(r["jump"] for r in runs))
     cls = HeldInputClass(theta=s.margin * theta, lag=s.margin * lag, jump=jump)
     gamma = cls.gamma(s.dob_a, s.dt_s)
     return DerivedClass(
@@ -219,7 +231,8 @@ def derive_disturbance_class(
             f"wind {PAPER_WIND[robot]} m/s² turning at {s.wind_rate_rad_s:.3g} rad/s, random phases",
             f"observer a = {s.dob_a}, T = control period {s.dt_s:g} s, rows {tuple(s.dob_channels)}",
             f"θ, Λ measured over drivers {DRIVERS} ({s.envs} plants × {s.steps} steps each) × margin {s.margin}",
-            f"J analytic over the control box and v_x ∈ [{v_env[0]:.3g}, {v_env[1]:.3g}] m/s",
+            f"J analytic over the control box and v_x ∈ [{v_env[0]:.3g}, {v_env[1]:.3g}] m/s"
+            + (" and, for Δg, measured over the visited states × the margin" if residual is not None else ""),
         ),
     )
 
@@ -232,6 +245,12 @@ class ClosedLoopErrors:
     interventions: float
     min_barrier: float
     max_speed: float
+    d_hat_heading_speed: float = 0.0
+    """max ‖d̂‖ on the heading and speed rows (θ̂ of the SOS claims)."""
+    d_hat_position: float = 0.0
+    """max ‖d̂‖ on the position rows (θ̂_p)."""
+    layer_speed_min: float = math.inf
+    """smallest ``v_x`` while a barrier is within the boundary layer ``h ≤ 0.2 m``."""
 
 
 def closed_loop_errors(
@@ -252,8 +271,8 @@ def closed_loop_errors(
     ``γ`` is what the filter subtracts (default: the app's declared one, 0.358);
     the errors returned are checked against a class's ``γ`` by the caller.
 
-    Each robot starts beside a disc obstacle heading at it, so the filter
-    intervenes; the RL command comes from ``driver``. ``d`` at a time in a hold
+    Each robot starts 0.15–0.6 m from a disc obstacle, heading at it, so the
+    filter intervenes and the boundary layer is reached; the RL command comes from ``driver``. ``d`` at a time in a hold
     is ``ẋ − F − G·u`` with the command held then (so the jump counts).
     """
     from resdob.core import Circle
@@ -271,7 +290,7 @@ def closed_loop_errors(
     plant.reset(x0)
     obs.reset(0, plant.state)
     radius = 0.8 if robot == "f110" else 0.2
-    centres = rng.uniform(0.6, 1.0, envs) + radius
+    centres = rng.uniform(0.15, 0.6, envs) + radius + robot_radius(robot)
     specs = pack_specs([[Circle((float(c), 0.0), radius)] for c in centres])
     flt = CBFFilter(
         model,
@@ -285,6 +304,8 @@ def closed_loop_errors(
     rows = list(s.dob_channels)
     dt_ns = round(s.dt_s * 1e9)
     out, changed, min_h, v_max = [], 0, math.inf, 0.0
+    dh_hs = dh_p = 0.0
+    layer_v = math.inf
     for k in range(steps):
         x = plant.state
         est = obs.estimate
@@ -294,6 +315,12 @@ def closed_loop_errors(
         u = res.u
         changed += int(np.count_nonzero(np.any(np.abs(u - res.u_nominal) > 1e-6, axis=1)))
         min_h = min(min_h, float(np.min(res.barriers)))
+        in_layer = np.min(res.barriers, axis=1) <= 0.2
+        if k >= 2 and np.any(in_layer):
+            layer_v = min(layer_v, float(np.min(x[in_layer, 3])))
+        if k >= 2:
+            dh_hs = max(dh_hs, float(np.max(np.linalg.norm(d_hat[:, 2:4], axis=1))))
+            dh_p = max(dh_p, float(np.max(np.linalg.norm(d_hat[:, 0:2], axis=1))))
         d0 = plant.state_derivative(u) - _believed(model, residual, x, u)
         x1 = plant.step(u, dt_ns)
         v_max = max(v_max, float(np.max(np.abs(x1[:, 3]))))
@@ -302,4 +329,4 @@ def closed_loop_errors(
             e = [np.linalg.norm(d_hat[:, rows] - d[:, rows], axis=1) for d in (d0, d1)]
             out.append(np.maximum(e[0], e[1]))
         obs.update((k + 1) * dt_ns, x1, u)
-    return ClosedLoopErrors(np.asarray(out), changed / (steps * envs), min_h, v_max)
+    return ClosedLoopErrors(np.asarray(out), changed / (steps * envs), min_h, v_max, dh_hs, dh_p, layer_v)

@@ -81,6 +81,8 @@ class FalsificationCase:
         steps: Number of control steps.
         mode: Which filter (see :data:`FilterMode`).
         dt_s: Control period (s).
+        model_error: Relative error of the filter's (and observer's) model parameters
+            (:class:`resdob.dynamics.ModelError`, seed 0; 0.5 is the paper's 50 %).
     """
 
     robot: str
@@ -92,6 +94,7 @@ class FalsificationCase:
     steps: int
     mode: FilterMode = "robust"
     dt_s: float = 0.02
+    model_error: float = 0.0
 
     def __post_init__(self) -> None:
         if self.robot not in ROBOT_RADIUS_M:
@@ -102,6 +105,8 @@ class FalsificationCase:
             raise InvalidInputError("FalsificationCase: need actions, steps ≥ 1 and dt_s > 0")
         if self.mode not in ("robust", "dob-no-margin", "nominal"):
             raise InvalidInputError(f"FalsificationCase: unknown mode {self.mode!r}")
+        if not 0.0 <= self.model_error < 1.0:
+            raise InvalidInputError(f"FalsificationCase: model_error must be in [0, 1), got {self.model_error!r}")
 
     @property
     def specs(self) -> tuple[SafetySpec, ...]:
@@ -129,6 +134,7 @@ class FalsificationCase:
                 steps=int(d["steps"]),
                 mode=d["mode"],
                 dt_s=float(d["dt_s"]),
+                model_error=float(d.get("model_error", 0.0)),
             )
         except (KeyError, TypeError, ValueError) as err:
             raise InvalidInputError(f"FalsificationCase: malformed case file ({err})") from err
@@ -179,11 +185,13 @@ def control_period_s(robot: str) -> float:
 
 def build_loop(case: FalsificationCase, settings: LoopSettings) -> tuple[Any, Any, Any, Any]:
     """``(plant, model, observer or None, filter)`` for ``case``."""
-    from resdob.dynamics import PLANTS, Wind
+    from resdob.dynamics import PLANTS, ModelError, Wind
     from resdob.estimation import DisturbanceAssumptions, DisturbanceObserver
     from resdob.safety import CBFFilter, method_preset
 
     model = nominal_model(case.robot)
+    if case.model_error > 0:
+        model = ModelError(case.model_error, 0).apply(model)
     wind = Wind(magnitude=case.wind[0], rate_rad_s=case.wind[1], phase_rad=case.wind[2])
     plant = PLANTS[case.robot](wind=wind)
     n = model.state_dim
@@ -388,6 +396,72 @@ def search(
         assumptions=cls.describe(),
         exit_depth=depth,
     )
+
+
+@dataclass(frozen=True)
+class ExitCount:
+    """How many of a batch of generated cases leave the safe set (the falsifier's power)."""
+
+    robot: str
+    mode: str
+    cases: int
+    exits: int
+    worst_min_barrier: float
+    time_s: float
+    assumptions: tuple[str, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return asdict(self)
+
+
+def count_exits(
+    robot: str,
+    mode: FilterMode,
+    *,
+    cases: int,
+    seed: int = 0,
+    settings: LoopSettings | None = None,
+    steps: int = 100,
+    running: bool = True,
+) -> ExitCount:
+    """Run ``cases`` generated cases to the end and count the exits (no hand-made case, no shrinking).
+
+    With ``running`` the cases come from the running system's class
+    (:meth:`~resdob.verification.strategies.DeclaredClass.running`: the paper's wind
+    at up to 5 Hz and the 50 % model error), else from the declared one.
+    """
+    import time
+
+    from hypothesis import HealthCheck, Phase, given
+    from hypothesis import seed as hseed
+    from hypothesis import settings as hsettings
+
+    from resdob.verification.strategies import DeclaredClass
+    from resdob.verification.strategies import cases as case_strategy
+
+    settings = settings or LoopSettings()
+    cls = DeclaredClass.running(robot, settings) if running else DeclaredClass.for_robot(robot, settings)
+    worst, count, exits = [math.inf], [0], [0]
+    t0 = time.perf_counter()
+
+    @hseed(seed)
+    @hsettings(
+        max_examples=cases,
+        deadline=None,
+        database=None,
+        phases=(Phase.generate,),
+        suppress_health_check=list(HealthCheck),
+    )
+    @given(case=case_strategy(robot, mode, cls, steps=steps))
+    def probe(case: FalsificationCase) -> None:
+        count[0] += 1
+        out = simulate(case, settings)
+        worst[0] = min(worst[0], out.min_barrier)
+        exits[0] += int(out.exited)
+
+    probe()
+    return ExitCount(robot, mode, count[0], exits[0], worst[0], time.perf_counter() - t0, cls.describe())
 
 
 class _ExitFound(Exception):

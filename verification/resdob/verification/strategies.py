@@ -37,6 +37,9 @@ class DeclaredClass:
     arena_walls: bool
     h0_min: float
     speed_range: tuple[float, float]
+    lipschitz_wind: bool = True
+    model_error: float = 0.0
+    boundary_start: bool = False
 
     @classmethod
     def for_robot(cls, robot: str, settings: LoopSettings | None = None) -> DeclaredClass:
@@ -58,10 +61,32 @@ class DeclaredClass:
             speed_range=speed,
         )
 
+    @classmethod
+    def running(cls, robot: str, settings: LoopSettings | None = None) -> DeclaredClass:
+        """The class of the running system: the paper's wind turning at up to 5 Hz, 50 % model error.
+
+        Speeds span what the plants reach under full commands; cases start on (just inside) the
+        boundary ``ψ₁ = 0`` of the HOCBF safe set, where an exit is possible at all.
+        """
+        import dataclasses
+
+        base = cls.for_robot(robot, settings)
+        speed = {"point": (0.3, 0.9), "car": (0.3, 0.9), "f110": (0.5, 2.0)}[robot]
+        return dataclasses.replace(
+            base,
+            rate_max=2 * math.pi * 5,
+            lipschitz_wind=False,
+            model_error=0.5,
+            boundary_start=True,
+            speed_range=speed,
+        )
+
     def describe(self) -> tuple[str, ...]:
         """The declared class in words, for the report."""
+        cap = f" with |a|·r ≤ l_t = {self.l_t}" if self.lipschitz_wind else " (no Lipschitz cap: the paper's wind)"
         return (
-            f"wind: |a| ≤ {self.wind_max} m/s², direction rate r ≤ {self.rate_max} rad/s with |a|·r ≤ l_t = {self.l_t}",
+            f"wind: |a| ≤ {self.wind_max} m/s², direction rate r ≤ {self.rate_max:.3g} rad/s{cap}",
+            f"filter's and observer's model: {self.model_error:.0%} parameter error (seed 0)",
             f"obstacles: 1–{self.max_circles} discs, r ∈ {self.radius_range} m, "
             f"centres in the ±{ARENA_HALF_M[self.robot]} m arena"
             + (", plus the 4 arena walls" if self.arena_walls else ""),
@@ -104,21 +129,29 @@ def cases(robot: str, mode: FilterMode, cls: DeclaredClass, *, steps: int = 60) 
         # towards it, so every parameter is written so that its simplest value is
         # the most adversarial one: full wind straight at the obstacle, full throttle.
         mag = cls.wind_max - draw(st.floats(0.0, cls.wind_max))
-        rate_cap = cls.rate_max if mag == 0 else min(cls.rate_max, cls.l_t / mag)
+        rate_cap = cls.rate_max if mag == 0 or not cls.lipschitz_wind else min(cls.rate_max, cls.l_t / mag)
         rate = draw(st.floats(0.0, rate_cap))
         # start near the first obstacle, mostly heading at it: the hard cases
         cx, cy, r = circles[0]
-        gap = draw(st.floats(cls.h0_min, 0.6))
         bearing = draw(st.floats(-math.pi, math.pi))
+        spread = 0.3 if cls.boundary_start else 0.8
+        off = draw(st.floats(-spread, spread))
+        heading = bearing + math.pi + off
+        # wind direction relative to the robot→obstacle line (0: straight at it)
+        phase = bearing + math.pi + draw(unit) * (math.pi / 4 if cls.boundary_start else math.pi)
+        speed = cls.speed_range[1] - draw(st.floats(0.0, cls.speed_range[1] - cls.speed_range[0]))
+        if cls.boundary_start:
+            # ψ₁ = −v·cos(off) + α₁·h ≥ 0: start within 10 % of the boundary
+            gap = max(cls.h0_min, speed * math.cos(off) / settings.alphas[0] * (1.001 + draw(st.floats(0.0, 0.1))))
+        else:
+            gap = draw(st.floats(cls.h0_min, 0.6))
         dist = r + settings_radius(robot) + gap
         px, py = cx + dist * math.cos(bearing), cy + dist * math.sin(bearing)
-        heading = bearing + math.pi + draw(st.floats(-0.8, 0.8))
-        # wind direction relative to the robot→obstacle line (0: straight at it)
-        phase = bearing + math.pi + draw(st.floats(-math.pi, math.pi))
-        speed = cls.speed_range[1] - draw(st.floats(0.0, cls.speed_range[1] - cls.speed_range[0]))
         x0 = (px, py, math.atan2(math.sin(heading), math.cos(heading)), speed, 0.0, 0.0)
         n_seg = draw(st.integers(1, 6))
-        segs = [_action(robot, draw(st.floats(0.0, 1.0)), draw(unit), lo, hi) for _ in range(n_seg)]
+        # from the boundary, an RL policy pushing on towards the obstacle is the hard one
+        push = 0.2 if cls.boundary_start else 1.0
+        segs = [_action(robot, draw(st.floats(0.0, push)), push * draw(unit), lo, hi) for _ in range(n_seg)]
         actions = tuple(segs[k * n_seg // steps] for k in range(steps))
         case = FalsificationCase(
             robot=robot,
@@ -129,6 +162,7 @@ def cases(robot: str, mode: FilterMode, cls: DeclaredClass, *, steps: int = 60) 
             actions=actions,
             steps=steps,
             mode=mode,
+            model_error=cls.model_error,
         )
         h, psi = initial_barriers(case, settings)
         assume(bool(np.all(h >= cls.h0_min) and np.all(psi >= 0.0)))

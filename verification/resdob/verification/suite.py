@@ -17,15 +17,17 @@ app's ``SafetySettings``, which this package may not import).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
 from resdob.core import AnyArray, ControlBounds, InvalidInputError, as_state, option
+from resdob.verification.disturbance_class import PAPER_WIND as PAPER_WIND_MAGNITUDE
 from resdob.verification.dob_reachability import (
     DisturbanceClass,
     ReachabilityConfig,
@@ -33,7 +35,14 @@ from resdob.verification.dob_reachability import (
     probe_observer_maps,
     worst_case_error,
 )
-from resdob.verification.falsify import LoopSettings, control_period_s, nominal_model, robot_radius, search
+from resdob.verification.falsify import (
+    LoopSettings,
+    control_period_s,
+    count_exits,
+    nominal_model,
+    robot_radius,
+    search,
+)
 from resdob.verification.report import CheckRecord
 from resdob.verification.sos import CbfScenario, SosConfig, certify
 
@@ -55,6 +64,13 @@ class VerifySettings:
     steps: int = option(100, help="control steps per falsification case")
     seed: int = option(0, help="seed of the falsification search")
     sweep: bool = option(True, help="also sweep T and a in the DOB check")
+    model_error: float = option(0.5, help="parameter error of the filter's model in the running system (paper: 50 %)")
+    dob_gamma: float | None = option(None, help="the γ the filter subtracts; None: γ(T) from θ and l_t")
+    claim: Literal["system", "declared"] = option(
+        "system",
+        help="system: every claim must cover the running system (else not covered, exit 1); "
+        "declared: narrowed to the declared assumptions (not covered is reported, not failed)",
+    )
 
     def __post_init__(self) -> None:
         if len(self.alphas) < 2 or min(self.alphas) <= 0:
@@ -63,6 +79,12 @@ class VerifySettings:
             raise InvalidInputError("VerifySettings: invalid observer settings")
         if self.examples < 1 or self.steps < 1:
             raise InvalidInputError("VerifySettings: examples and steps must be ≥ 1")
+        if not 0.0 <= self.model_error < 1.0:
+            raise InvalidInputError("VerifySettings: model_error must be in [0, 1)")
+        if self.dob_gamma is not None and not (math.isfinite(self.dob_gamma) and self.dob_gamma >= 0):
+            raise InvalidInputError("VerifySettings: dob_gamma must be finite and ≥ 0")
+        if self.claim not in ("system", "declared"):
+            raise InvalidInputError(f"VerifySettings: claim must be 'system' or 'declared', got {self.claim!r}")
 
     def loop(self) -> LoopSettings:
         """The closed-loop settings of the falsifier."""
@@ -247,98 +269,95 @@ def dob_bound_checks(robots: tuple[str, ...], s: VerifySettings) -> list[CheckRe
     return records
 
 
-def plant_disturbance_audit(robot: str, s: VerifySettings, *, seconds: float = 4.0, seed: int = 0) -> CheckRecord:
-    """Does the plant's real lumped disturbance stay in the declared class, and the observer within γ?
+def _class_settings(s: VerifySettings, robot: str) -> Any:
+    from resdob.verification.disturbance_class import ClassSettings
 
-    Runs the ``resdob.dynamics`` plant under random piecewise-constant commands
-    (0.2 s segments) and two winds — one inside the declared Lipschitz class
-    (``|a|·r = l_t``) and the paper's 5 Hz rotation — and measures, on the
-    estimated rows, ``‖d‖``, the finite-difference rate ``‖Δd‖/Δt`` and the
-    project observer's error ``‖d̂ − d‖`` (for ``t ≥ T``) against ``θ``, ``l_t``
-    and ``γ``. Informational: it audits the assumptions, it does not prove them.
+    return ClassSettings(
+        dob_a=s.dob_a,
+        dob_channels=tuple(s.dob_channels),
+        dt_s=s.dob_period_steps * control_period_s(robot),
+        model_error=s.model_error,
+        envs=16,
+        steps=150,
+        seed=s.seed,
+    )
+
+
+@functools.lru_cache(maxsize=16)
+def running_system(robot: str, s: VerifySettings) -> dict[str, float]:
+    """What the configured system does in closed loop with the paper's disturbances (cached per settings).
+
+    The filter (dob-cbf preset, the configured ``γ``) runs batches of the robot's
+    plant beside an obstacle under an adversarial (random box vertex per step) and
+    a random (uniform per step) RL driver. Returns the largest observer error,
+    the largest ``d̂`` on the heading/speed and the position rows, the smallest
+    speed inside the boundary layer, the largest task obstacle speed, and the
+    derived class's ``γ`` (:func:`~resdob.verification.disturbance_class.derive_disturbance_class`).
     """
-    from resdob.dynamics import PLANTS, Wind, lumped_disturbance
-    from resdob.estimation import DisturbanceAssumptions, DisturbanceObserver
+    from resdob.verification.disturbance_class import closed_loop_errors, derive_disturbance_class
 
+    cs = _class_settings(s, robot)
+    gamma = gamma_at(s, robot)
+    runs = [
+        closed_loop_errors(robot, gamma, settings=cs, driver=d, steps=250, envs=16, seed=s.seed + 101 + i)
+        for i, d in enumerate(("vertex", "uniform"))
+    ]
+    derived = derive_disturbance_class(robot, settings=cs)
+    return {
+        "filter γ": gamma,
+        "max ‖d̂ − d‖": max(float(r.errors.max()) for r in runs),
+        "max ‖d̂‖ heading/speed rows": max(r.d_hat_heading_speed for r in runs),
+        "max ‖d̂‖ position rows": max(r.d_hat_position for r in runs),
+        "min v_x in the boundary layer": min(r.layer_speed_min for r in runs),
+        "task obstacle speed": TASK_OBSTACLE_SPEED[robot],
+        "interventions": float(np.mean([r.interventions for r in runs])),
+        "derived γ": derived.gamma,
+        "derived θ": derived.cls.theta,
+        "derived Λ": derived.cls.lag,
+        "derived J": derived.cls.jump,
+    }
+
+
+TASK_OBSTACLE_SPEED = {"point": 0.35, "car": 0.35, "f110": 0.0}
+"""Fastest obstacle of the robot's tasks (m/s): Button gremlins circle 0.35 m at 1 rad/s; the F1/10 arena is static."""
+
+
+def plant_disturbance_audit(robot: str, s: VerifySettings) -> CheckRecord:
+    """Does the configured filter's ``γ`` cover the observer's error of the running system?
+
+    In closed loop (:func:`running_system`: the dob-cbf filter at the configured
+    settings, the filter's model with the configured model error, the paper's wind
+    turning at 5 Hz), ``‖d̂ − d‖`` at both ends of every hold after the first
+    period must stay within the ``γ`` the filter subtracts. Fails when it does
+    not, unless the claim is narrowed (``claim="declared"``: γ is then claimed
+    only for the declared Lipschitz class, which the reachability above checks).
+    """
     t0 = time.perf_counter()
-    model = nominal_model(robot)
-    n = model.state_dim
-    rows_idx = list(s.dob_channels)
-    dt = control_period_s(robot)
-    dt_ns = round(dt * 1e9)
-    T = s.dob_period_steps * dt
-    gamma = _gamma(s.dob_theta, s.dob_l_t, s.dob_a, T, len(rows_idx))
-    lo, hi = model.control_bounds.lower_array, model.control_bounds.upper_array
-    mag = {"point": 0.25, "car": 2.5, "f110": 1.0}[robot]
-    table: list[dict[str, Any]] = []
-    for label, rate in (("declared class (|a|·r = l_t)", s.dob_l_t / mag), ("paper 5 Hz rotation", 2 * math.pi * 5)):
-        rng = np.random.default_rng(seed)
-        plant = PLANTS[robot](wind=Wind(magnitude=mag, rate_rad_s=rate, phase_rad=0.0))
-        obs = DisturbanceObserver(
-            model,
-            a=s.dob_a,
-            T=T,
-            assumptions=DisturbanceAssumptions(l_t=s.dob_l_t, theta=s.dob_theta),
-            mask=[i in s.dob_channels for i in range(n)],
-        )
-        x0 = np.zeros(n)
-        plant.reset(x0, 0)
-        obs.reset(0, np.asarray(plant.state))
-        steps = round(seconds / dt)
-        seg = max(1, round(0.2 / dt))
-        u = rng.uniform(lo, hi)
-        d_prev = None
-        d_norm, d_rate, err, d_pos = [], [], [], []
-        for k in range(steps):
-            if k % seg == 0:
-                u = rng.uniform(lo, hi)
-            d_full = np.asarray(lumped_disturbance(model, plant, u))
-            d_pos.append(float(np.linalg.norm(d_full[0:2])))  # the position rows (θ̂_p of the SOS claims)
-            d = d_full[rows_idx]
-            est = obs.estimate
-            if k * dt >= T and est.fault is None:
-                err.append(float(np.linalg.norm(np.asarray(est.d_hat)[rows_idx] - d)))
-            d_norm.append(float(np.linalg.norm(d)))
-            if d_prev is not None:
-                d_rate.append(float(np.linalg.norm(d - d_prev)) / dt)
-            d_prev = d
-            x = np.asarray(plant.step(u, dt_ns))
-            obs.update((k + 1) * dt_ns, x, u)
-        table.append(
-            {
-                "wind": f"{label}: {mag} m/s², {rate:.3g} rad/s",
-                "max ‖d‖": max(d_norm),
-                "max ‖d_xy‖": max(d_pos),
-                "θ": s.dob_theta,
-                "p95 ‖Δd‖/Δt": float(np.percentile(d_rate, 95)),
-                "max ‖Δd‖/Δt": max(d_rate),
-                "l_t": s.dob_l_t,
-                "max ‖d̂ − d‖": max(err),
-                "γ": gamma,
-                "steps with ‖d̂ − d‖ > γ": int(np.sum(np.asarray(err) > gamma)),
-            }
-        )
-    inside = all(r["max ‖d‖"] <= s.dob_theta and r["max ‖Δd‖/Δt"] <= s.dob_l_t for r in table[:1])
-    over = sum(r["steps with ‖d̂ − d‖ > γ"] for r in table)
+    m = running_system(robot, s)
+    holds = m["max ‖d̂ − d‖"] <= m["filter γ"]
+    derived_holds = m["max ‖d̂ − d‖"] <= m["derived γ"]
+    passed = holds or s.claim == "declared"
+    verdict = "covered" if holds else "NOT COVERED" + (" (claim narrowed to the declared class)" if passed else "")
     return CheckRecord(
         check="dob-bound",
         name=f"{robot} plant: declared class vs measured",
-        passed=True,
+        passed=bool(passed),
         result=(
-            f"declared-class wind: max ‖d‖ {table[0]['max ‖d‖']:.3g} (θ {s.dob_theta}), max ‖ḋ‖ "
-            f"{table[0]['max ‖Δd‖/Δt']:.3g} (l_t {s.dob_l_t}) — {'inside' if inside else 'OUTSIDE'} the class; "
-            f"observer error above γ on {over} step(s) in both runs"
+            f"{verdict}: closed-loop max ‖d̂ − d‖ {m['max ‖d̂ − d‖']:.3g} vs the filter's γ {m['filter γ']:.3g}; "
+            f"derived held-input class γ {m['derived γ']:.3g} ({'holds' if derived_holds else 'VIOLATED'})"
         ),
-        expected="informational (assumption audit)",
+        expected="‖d̂ − d‖ ≤ the filter's γ at every step of the running system",
         assumptions=(
-            f"{seconds:g} s from rest under random piecewise-constant commands (0.2 s segments), seed {seed}",
-            "d = ẋ_plant − f̂(x) − ĝ(x)u (resdob.dynamics.lumped_disturbance) at each control step, "
-            f"on rows {tuple(rows_idx)}; ‖ḋ‖ as a finite difference over one step (command switches count)",
+            f"filter: dob-cbf, α = {tuple(s.alphas)}, γ = {m['filter γ']:.4g}; its model has "
+            f"{s.model_error:.0%} parameter error; wind {PAPER_WIND_MAGNITUDE[robot]} m/s² turning at 5 Hz",
+            "2 × 16 plants × 5 s beside an obstacle, RL commands: a random box vertex / uniform, every step",
+            "d = ẋ_plant − f̂(x) − ĝ(x)·u with the command held at that time (jumps at command changes count)",
+            "derived class: θ, Λ measured × 1.25 over four drivers, J analytic (resdob.estimation.input_jump_bound)",
         ),
         solver="simulation",
         certificate_degree=None,
         time_s=time.perf_counter() - t0,
-        details={"table": table},
+        details={"measured": dict(m), "covered": bool(holds), "derived_class_holds": bool(derived_holds)},
     )
 
 
@@ -410,7 +429,8 @@ def cbf_scenarios(robots: tuple[str, ...], s: VerifySettings) -> list[tuple[CbfS
     for robot in robots:
         model = nominal_model(robot)
         T = s.dob_period_steps * control_period_s(robot)
-        gamma = _gamma(s.dob_theta, s.dob_l_t, s.dob_a, T, len(s.dob_channels))
+        del T
+        gamma = gamma_at(s, robot)
         rr = robot_radius(robot)
 
         # θ̂_p: the position rows' estimate (lateral slip and wind drift the kinematic rows do not
@@ -536,6 +556,32 @@ def cbf_scenarios(robots: tuple[str, ...], s: VerifySettings) -> list[tuple[CbfS
     return out
 
 
+def coverage_gaps(sc: CbfScenario, m: dict[str, float]) -> list[str]:
+    """Where a claim's assumptions fall short of what the running system does (empty: covered).
+
+    A certificate says something about the system only if its region and ranges
+    contain the measured ones: ``γ`` at least the observer's closed-loop error,
+    ``θ̂``/``θ̂_p`` at least the estimates seen on those rows, the speed range
+    down to the slowest speed seen in the boundary layer, and the obstacle speed
+    up to the tasks' fastest obstacle.
+    """
+    gaps = []
+    if sc.gamma < m["max ‖d̂ − d‖"]:
+        gaps.append(f"γ {sc.gamma:.3g} < measured ‖d̂ − d‖ {m['max ‖d̂ − d‖']:.3g}")
+    if sc.d_hat_bound < m["max ‖d̂‖ heading/speed rows"]:
+        gaps.append(f"θ̂ {sc.d_hat_bound:.3g} < measured {m['max ‖d̂‖ heading/speed rows']:.3g}")
+    if sc.d_hat_position_bound < m["max ‖d̂‖ position rows"]:
+        gaps.append(f"θ̂_p {sc.d_hat_position_bound:.3g} < measured {m['max ‖d̂‖ position rows']:.3g}")
+    v_layer = m["min v_x in the boundary layer"]
+    if not math.isfinite(v_layer):
+        gaps.append("the boundary layer was not reached: its speeds are unmeasured")
+    elif sc.speed_range[0] > v_layer:
+        gaps.append(f"v ≥ {sc.speed_range[0]:.3g} but {v_layer:.3g} in the layer")
+    if sc.geometry == "moving_circle" and sc.obstacle_speed < m["task obstacle speed"]:
+        gaps.append(f"obstacle speed {sc.obstacle_speed:.3g} < the tasks' {m['task obstacle speed']:.3g} m/s")
+    return gaps
+
+
 def cbf_validity_checks(robots: tuple[str, ...], s: VerifySettings, cfg: SosConfig | None = None) -> list[CheckRecord]:
     """Run every SOS claim of :func:`cbf_scenarios`."""
     _check_robots(robots)
@@ -543,6 +589,8 @@ def cbf_validity_checks(robots: tuple[str, ...], s: VerifySettings, cfg: SosConf
     records = []
     ladder = (cfg, dataclasses.replace(cfg, extra_degree=cfg.extra_degree + 2, multiplier_degree=6))
     for sc, expect in cbf_scenarios(robots, s):
+        robot = sc.name.split(" / ")[0]
+        gaps = coverage_gaps(sc, running_system(robot, s)) if expect else []
         t0 = time.perf_counter()
         # a degree ladder: try the cheap certificate first, then one degree higher
         for used in ladder:
@@ -550,12 +598,21 @@ def cbf_validity_checks(robots: tuple[str, ...], s: VerifySettings, cfg: SosConf
             if res.certified or res.solver == "pointwise":
                 break
         elapsed = time.perf_counter() - t0
+        covered = not gaps
+        passed = res.certified == expect and (covered or s.claim == "declared")
+        status = res.status
+        if not covered:
+            status += (
+                "; NOT COVERED by the running system: "
+                + "; ".join(gaps)
+                + (" (claim narrowed to its declared region)" if s.claim == "declared" else "")
+            )
         records.append(
             CheckRecord(
                 check="cbf-validity",
                 name=sc.name,
-                passed=res.certified == expect,
-                result=res.status,
+                passed=passed,
+                result=status,
                 expected="certified" if expect else "uncertified",
                 assumptions=res.assumptions,
                 solver=res.solver,
@@ -576,6 +633,8 @@ def cbf_validity_checks(robots: tuple[str, ...], s: VerifySettings, cfg: SosConf
                     "min_sampled_margin": res.min_sampled_margin,
                     "solve_time_s": res.solve_time_s,
                     "control_law": " ; ".join(res.controller),
+                    "covered": covered,
+                    "coverage_gaps": gaps,
                 },
             )
         )
@@ -638,7 +697,44 @@ def invariance_checks(robots: tuple[str, ...], s: VerifySettings, out_dir: Path 
                     details={"replayable_case": res.case_path or "", "examples": res.examples},
                 )
             )
+        records.append(falsifier_power(robot, s))
     return records
+
+
+def falsifier_power(robot: str, s: VerifySettings) -> CheckRecord:
+    """Exits among ``s.examples`` cases of the running system's class, robust term removed vs the full filter.
+
+    No hand-made case and no shrinking: every case is a random member of the class
+    (paper wind at up to 5 Hz, 50 % model error, starting on ``ψ₁ = 0``), run to the end.
+    Passes when the full filter never exits; the count with the robust term removed is
+    the falsifier's power, reported (``details``) and in ``verify --json``.
+    """
+    loop = s.loop()
+    nom = count_exits(robot, "nominal", cases=s.examples, seed=s.seed, settings=loop, steps=s.steps)
+    rob = count_exits(robot, "robust", cases=s.examples, seed=s.seed, settings=loop, steps=s.steps)
+    majority = nom.exits * 2 > nom.cases
+    return CheckRecord(
+        check="invariance",
+        name=f"{robot} / falsifier power (running class)",
+        passed=rob.exits == 0,
+        result=(
+            f"robust term removed: exits in {nom.exits} of {nom.cases} cases"
+            f"{'' if majority else ' (not a majority: a weak falsifier)'}; "
+            f"full filter: {rob.exits} of {rob.cases} (min h {rob.worst_min_barrier:.4g} m)"
+        ),
+        expected="no exit with the full filter (and exits in most cases without the robust term)",
+        assumptions=nom.assumptions,
+        solver="hypothesis (generate only) + closed-loop simulation",
+        certificate_degree=None,
+        time_s=nom.time_s + rob.time_s,
+        details={
+            "exits_without_robust_term": nom.exits,
+            "exits_with_full_filter": rob.exits,
+            "cases": nom.cases,
+            "min_h_without_robust_term": nom.worst_min_barrier,
+            "min_h_full_filter": rob.worst_min_barrier,
+        },
+    )
 
 
 _MODE_NAMES = {
@@ -649,7 +745,9 @@ _MODE_NAMES = {
 
 
 def gamma_at(s: VerifySettings, robot: str) -> float:
-    """The project's γ at its settings for ``robot`` (for the report header)."""
+    """The γ the filter subtracts for ``robot``: ``dob_gamma`` if set, else γ(T) from the declared θ and l_t."""
+    if s.dob_gamma is not None:
+        return float(s.dob_gamma)
     T = s.dob_period_steps * control_period_s(robot)
     return _gamma(s.dob_theta, s.dob_l_t, s.dob_a, T, len(s.dob_channels))
 
@@ -660,7 +758,11 @@ __all__ = [
     "ZeroModel",
     "cbf_scenarios",
     "cbf_validity_checks",
+    "coverage_gaps",
     "dob_bound_checks",
+    "falsifier_power",
     "gamma_at",
     "invariance_checks",
+    "plant_disturbance_audit",
+    "running_system",
 ]

@@ -35,6 +35,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-sweep", action="store_true", help="skip the T/a sweep of the DOB check")
     parser.add_argument("--solver", choices=("clarabel", "scs", "csdp"), default="clarabel", help="SOS solver")
     parser.add_argument(
+        "--claim",
+        choices=("system", "declared"),
+        default="system",
+        help="system (default): a claim whose assumptions the running system leaves is NOT COVERED and fails; "
+        "declared: narrow every claim to its declared assumptions (not covered is reported, not failed)",
+    )
+    parser.add_argument(
         "--replay", type=Path, default=None, help="with 'invariance': re-run one saved case file instead of searching"
     )
 
@@ -70,6 +77,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         examples=args.examples or VerifySettings().examples,
         seed=args.seed,
         sweep=not args.no_sweep,
+        claim=args.claim,
     )
     report = Report(
         meta={
@@ -103,6 +111,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "robots": list(robots),
         "passed": report.passed,
         "checks": [{"check": r.check, "name": r.name, "passed": r.passed, "result": r.result} for r in report.records],
+        "falsifier": [
+            {"robot": r.name.split(" / ")[0], **r.details}
+            for r in report.records
+            if r.check == "invariance" and "exits_with_full_filter" in r.details
+        ],
         "report_md": str(pm),
         "report_json": str(pj),
         "time_s": total,
