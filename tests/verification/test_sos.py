@@ -70,6 +70,11 @@ def test_point_static_circle_is_certified() -> None:
     assert res.samples_checked > 100 and res.samples_violated == 0 and res.min_sampled_margin >= 0
     assert res.solver == "Clarabel" and res.controller_degree == 1
     assert any("symmetry" in a for a in res.assumptions)
+    # the Gram matrices and the identities p = mᵀQm are checked in code, not taken from the solver
+    assert -1e-6 <= res.gram_min_eigenvalue < 1e-3 and 0.0 <= res.identity_residual <= 1e-6
+    # a tolerance below what the solver delivers turns the same solve into "uncertified"
+    strict = certify(_point(), SosConfig(samples=300, gram_tol=1e-300))
+    assert not strict.certified and "Gram check fails" in strict.status
 
 
 def test_disturbance_beyond_control_authority_is_uncertified() -> None:

@@ -82,6 +82,7 @@ class SosConfig:
     cone: str = option("sos", help="sos (SDP), sdsos (SOCP, cheaper, more conservative) or dsos (LP)")
     strict_margin: float = option(1e-4, help="ε₀: the condition must hold with this margin (numerical safety)")
     samples: int = option(4000, help="states of R re-checked with float arithmetic after a solve")
+    gram_tol: float = option(1e-6, help="Gram check: eigenvalues ≥ −tol and identity residual ≤ tol, else uncertified")
     scale: bool = option(True, help="scale each indeterminate with a known range to [-1, 1] before the solve")
     lift: bool = option(True, help="replace v·s by an indeterminate ℓ (ℓ = v·s): lowers the condition's degree")
     range_constraints: bool = option(True, help="add each indeterminate's range as (redundant) linear inequalities")
@@ -99,6 +100,8 @@ class SosConfig:
             raise InvalidInputError(f"SosConfig: unknown method {self.method!r}")
         if self.solver not in ("clarabel", "scs", "csdp"):
             raise InvalidInputError(f"SosConfig: unknown solver {self.solver!r}")
+        if not (self.gram_tol > 0):
+            raise InvalidInputError("SosConfig: gram_tol must be > 0")
         if self.strict_margin < 0 or self.samples < 0:
             raise InvalidInputError("SosConfig: strict_margin ≥ 0 and samples ≥ 0")
 
@@ -230,6 +233,10 @@ class SosResult:
     min_sampled_margin: float
     controller: tuple[str, ...] = field(default=())
     psatz_degree: int = 0
+    gram_min_eigenvalue: float = math.nan
+    """Smallest eigenvalue over every Gram matrix of the solution (checked in code, ≥ −gram_tol)."""
+    identity_residual: float = math.nan
+    """Largest coefficient of ``p − mᵀQm`` over the SOS constraints (checked in code, ≤ gram_tol)."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -251,6 +258,8 @@ class SosResult:
             "samples_violated": self.samples_violated,
             "min_sampled_margin": self.min_sampled_margin,
             "controller": list(self.controller),
+            "gram_min_eigenvalue": self.gram_min_eigenvalue,
+            "identity_residual": self.identity_residual,
         }
 
 
@@ -484,6 +493,7 @@ def certify(sc: CbfScenario, cfg: SosConfig | None = None) -> SosResult:
     kind = {"sos": NP.kSos, "sdsos": NP.kSdsos, "dsos": NP.kDsos}[cfg.cone]
 
     degrees = [0]
+    grams: list[Any] = []  # every Gram matrix, checked after the solve
 
     def psatz(p: Any, margin: Any, extra: tuple[Any, ...] = ()) -> None:
         ineqs = [_normalised(gi) for gi in [*region_ineq, *extra]]
@@ -500,13 +510,15 @@ def certify(sc: CbfScenario, cfg: SosConfig | None = None) -> SosResult:
                 prog.AddBoundingBoxConstraint(0.0, np.inf, sigma)
                 rhs = rhs - gi * sym.Polynomial({sym.Monomial(): as_expr(sigma)})
                 continue
-            sigma, _ = prog.NewSosPolynomial(zvars, dm, kind)
+            sigma, q_sigma = prog.NewSosPolynomial(zvars, dm, kind)
+            grams.append(q_sigma)
             rhs = rhs - sigma * gi
         for ej in map(_normalised, region_eq):
             dm = max(deg - ej.TotalDegree(), 0)
             lam = prog.NewFreePolynomial(zvars, dm)
             rhs = rhs - lam * ej
-        prog.AddSosConstraint(rhs, kind)
+        q_rhs, _ = prog.AddSosConstraint(rhs, kind)
+        grams.append(q_rhs)
 
     U: list[Any] = []
     if cfg.method == "controller":
@@ -557,6 +569,8 @@ def certify(sc: CbfScenario, cfg: SosConfig | None = None) -> SosResult:
             math.nan,
             psatz_degree=max(degrees),
         )
+    min_eig, resid = _check_grams(prog, res, grams)
+    gram_ok = min_eig >= -cfg.gram_tol and resid <= cfg.gram_tol
     # float re-check on sampled states of R, with the project's filter rows
     vals = red.sample(np.random.default_rng(cfg.seed), cfg.samples)
     N = len(vals["v"])
@@ -570,8 +584,14 @@ def certify(sc: CbfScenario, cfg: SosConfig | None = None) -> SosResult:
         Us = np.zeros((N, m))
     in_box = np.all((Us >= lo - 1e-6) & (Us <= hi + 1e-6), axis=1)
     bad = int(np.sum((margin < -1e-6) | ~in_box))
-    certified = bad == 0 and N > 0
-    status_txt = "certified" if certified else f"solver success but {bad}/{N} sampled states violate"
+    certified = bad == 0 and N > 0 and gram_ok
+    status_txt = (
+        "certified"
+        if certified
+        else f"solver success but the Gram check fails (min eigenvalue {min_eig:.3g}, identity residual {resid:.3g})"
+        if not gram_ok
+        else f"solver success but {bad}/{N} sampled states violate"
+    )
     return SosResult(
         sc.name,
         certified,
@@ -588,4 +608,26 @@ def certify(sc: CbfScenario, cfg: SosConfig | None = None) -> SosResult:
         float(np.min(margin)) if N else math.nan,
         tuple(str(p.RemoveTermsWithSmallCoefficients(1e-8)) for p in u_sol),
         psatz_degree=max(degrees),
+        gram_min_eigenvalue=min_eig,
+        identity_residual=resid,
     )
+
+
+def _check_grams(prog: Any, res: Any, grams: list[Any]) -> tuple[float, float]:
+    """``(smallest Gram eigenvalue, largest coefficient residual of p = mᵀQm)`` of a solved program.
+
+    Independent of the solver's own report: each Gram matrix is read back and its
+    eigenvalues computed with numpy; the identities ``p = mᵀQm`` are the program's
+    linear equality constraints (one per coefficient), evaluated at the solution.
+    """
+    min_eig, resid = math.inf, 0.0
+    for q in grams:
+        qv = np.asarray(res.GetSolution(q), dtype=np.float64)
+        if qv.size:
+            min_eig = min(min_eig, float(np.linalg.eigvalsh(0.5 * (qv + qv.T))[0]))
+    for b in prog.linear_equality_constraints():
+        ev = b.evaluator()
+        r = ev.GetDenseA() @ res.GetSolution(b.variables()) - ev.lower_bound()
+        if r.size:
+            resid = max(resid, float(np.max(np.abs(r))))
+    return (min_eig if math.isfinite(min_eig) else 0.0), resid

@@ -241,11 +241,14 @@ def dob_bound_checks(robots: tuple[str, ...], s: VerifySettings) -> list[CheckRe
                 name=f"{robot} observer",
                 passed=bool(ok),
                 result=(
-                    f"worst {proj.worst_error:.4g} ≤ γ {gamma:.4g} (ratio {proj.ratio:.3f})"
+                    f"attained worst {proj.worst_error:.4g} ≤ γ {gamma:.4g} (ratio {proj.ratio:.3f})"
                     if ok
                     else f"BOUND VIOLATED: worst {max(paper.worst_error, proj.worst_error):.4g} > γ {gamma:.4g}"
                 ),
-                expected="worst case ≤ γ(T) everywhere (exact predictor)",
+                expected=(
+                    "no member of the class beats γ(T): the LP's worst case is attained by a piecewise-linear "
+                    "member (a lower bound on the class's supremum); γ(T) is the proved upper bound"
+                ),
                 assumptions=(
                     f"‖d‖₂ ≤ θ = {s.dob_theta}, ‖ḋ‖₂ ≤ η = l_t = {s.dob_l_t} on the {k} estimated rows "
                     f"{tuple(s.dob_channels)} (the others exact), l_d = 0",
@@ -633,6 +636,8 @@ def cbf_validity_checks(robots: tuple[str, ...], s: VerifySettings, cfg: SosConf
                     "min_sampled_margin": res.min_sampled_margin,
                     "solve_time_s": res.solve_time_s,
                     "control_law": " ; ".join(res.controller),
+                    "gram_min_eigenvalue": res.gram_min_eigenvalue,
+                    "identity_residual": res.identity_residual,
                     "covered": covered,
                     "coverage_gaps": gaps,
                 },
