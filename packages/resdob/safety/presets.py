@@ -16,12 +16,12 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from resdob.core import InvalidInputError
+from resdob.core import METHOD_NAMES, InvalidInputError
 from resdob.safety.config import FilterConfig
 
 __all__ = ["METHODS", "method_preset"]
 
-METHODS = ("ppo-lag", "cbf", "dob-cbf", "res-cbf", "res-dob-cbf")
+METHODS = METHOD_NAMES
 """The paper's five methods, in its order."""
 
 _PRESETS: dict[str, dict[str, Any]] = {

@@ -38,23 +38,24 @@ from resdob.app.bench.cells import (
     write_json_atomic,
 )
 from resdob.app.bench.grid import METHODS, Cell, cost_limit_for
+from resdob.core import MethodName, json_float
 
 REPORT_DIR = "report"
-COLORS: dict[str, str] = {
+COLORS: dict[MethodName, str] = {
     "ppo-lag": "#8c564b",  # brown
     "cbf": "#d62728",  # red
     "dob-cbf": "#1f77b4",  # blue
     "res-cbf": "#e6b800",  # yellow
     "res-dob-cbf": "#2ca02c",  # green
 }
-LABELS: dict[str, str] = {
+LABELS: dict[MethodName, str] = {
     "ppo-lag": "PPO-Lag (w/o CBF)",
     "cbf": "CBF",
     "dob-cbf": "DOB-CBF",
     "res-cbf": "RES-CBF",
     "res-dob-cbf": "RES-DOB-CBF",
 }
-PAPER_F110: dict[str, tuple[float, float]] = {
+PAPER_F110: dict[MethodName, tuple[float, float]] = {
     "ppo-lag": (5.42, 146.1),
     "res-cbf": (3.42, 7.33),
     "dob-cbf": (3.47, 2.60),
@@ -107,8 +108,9 @@ def _epoch_steps(rows: Sequence[dict[str, float]]) -> list[float]:
     return out
 
 
-def _mean_std(vals: Sequence[float]) -> tuple[float, float]:
-    a = np.asarray([v for v in vals if v is not None and math.isfinite(v)], dtype=float)
+def _mean_std(vals: Sequence[Any]) -> tuple[float, float]:
+    nums = (json_float(v) for v in vals)  # read back from JSON: "inf"/"nan" strings, or null in older files
+    a = np.asarray([v for v in nums if math.isfinite(v)], dtype=float)
     if a.size == 0:
         return math.nan, math.nan
     return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
@@ -318,15 +320,22 @@ def _arena_report(rdir: Path, arena: dict[str, list[tuple[Cell, dict[str, Any], 
             "paper": PAPER_F110.get(m),
         }
 
-    def cell_txt(m: str, i: int, digits: int) -> str:
+    def cell_txt(m: MethodName, i: int, digits: int) -> str:
         v = methods[m]["commute_time_s" if i == 0 else "violations_per_trip"]
         ours = "—" if v is None or math.isnan(v) else f"{v:.{digits}f}{'s' if i == 0 else ''}"
         p = PAPER_F110.get(m)
         paper = "n/a" if p is None else f"{p[i]:.{digits}f}{'s' if i == 0 else ''}"
         return f"{ours} (paper {paper})"
 
-    cols = [m for m in ("ppo-lag", "cbf", "res-cbf", "dob-cbf", "res-dob-cbf") if m in methods]
-    head = {"ppo-lag": "w/o CBF", "cbf": "CBF", "res-cbf": "RES-CBF", "dob-cbf": "DOB-CBF", "res-dob-cbf": "Ours"}
+    # the paper's column order (its F1/10 table), which is not its method order
+    head: dict[MethodName, str] = {
+        "ppo-lag": "w/o CBF",
+        "cbf": "CBF",
+        "res-cbf": "RES-CBF",
+        "dob-cbf": "DOB-CBF",
+        "res-dob-cbf": "Ours",
+    }
+    cols = [m for m in head if m in methods]
     lines = [
         "# F1/10 arena commute",
         "",
