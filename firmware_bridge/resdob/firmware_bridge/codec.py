@@ -203,6 +203,45 @@ class Codec:
             return int(msg.frame_id) | self.controller_id
         return int(msg.frame_id)
 
+    def bus_database(self, *, cantools_decode_compat: bool = False) -> cantools.database.can.Database:
+        """The DBC with the VESC messages at this controller's ids, as other CAN tools need it.
+
+        ``resdob.dbc`` holds controller 0's ids; a DBC cannot say that the low byte
+        is the controller id, so tools that only read a DBC (SavvyCAN, cantools,
+        Vector tools) need one generated for the configured id.
+
+        Args:
+            cantools_decode_compat: Declare the VESC messages whose id is ≤ 0x7FF
+                (SET_RPM, SET_CURRENT_BRAKE: 0x2xx/0x3xx for every controller) as
+                standard frames. Only for ``cantools decode``, whose candump reader
+                looks every id ≤ 0x7FF up as an 11-bit id and so never finds these
+                extended frames; such a DBC misdescribes the bus for anything else.
+
+        Raises:
+            InvalidInputError: In compat mode, a VESC id collides with one of the
+                project's own 11-bit ids (controller ids 0x10–0x13).
+        """
+        db = load_database()
+        taken = {int(m.frame_id) for m in db.messages if not m.is_extended_frame}
+        for msg in db.messages:
+            if msg.name not in VESC_MESSAGES:
+                continue
+            msg.frame_id = self.bus_id(msg.name)
+            if cantools_decode_compat and msg.frame_id <= 0x7FF:
+                if msg.frame_id in taken:
+                    raise InvalidInputError(
+                        f"Codec: {msg.name} at controller id {self.controller_id} has id {msg.frame_id:#x}, "
+                        "which an 11-bit project frame uses; no cantools-compatible DBC exists for this id"
+                    )
+                msg.is_extended_frame = False
+        db.refresh()
+        return db
+
+    def dbc_text(self, *, cantools_decode_compat: bool = False) -> str:
+        """:meth:`bus_database` as DBC text (see there for ``cantools_decode_compat``)."""
+        text: str = self.bus_database(cantools_decode_compat=cantools_decode_compat).as_dbc_string()
+        return text
+
     def signal_range(self, name: str, signal: str) -> tuple[float, float]:
         """``(minimum, maximum)`` of a signal in physical units, from the DBC."""
         sig = self.message(name).get_signal_by_name(signal)
