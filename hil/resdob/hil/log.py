@@ -2,8 +2,12 @@
 
 Every run writes raw CAN frames (``/can/rx``, ``/can/tx``) and decoded topics
 (state, actions, DOB estimate, barriers, timing, events) as JSON messages with
-JSON Schemas, so a log opens in Foxglove as is. Log times are the harness
-clock's integer nanoseconds.
+JSON Schemas, and with a :class:`~resdob.hil.foxglove.FoxgloveTopics` also
+Foxglove's well-known scene, pose, transform and log messages, so a log opens
+in Foxglove's 3D and Log panels as is. Each schema is registered once, by name.
+Payloads keep the harness clock's integer nanoseconds in ``t_ns``; the MCAP log
+time is that plus ``time_offset_ns`` (a session puts the run's wall-clock start
+there, so lock-step runs are not stamped from 1970); older logs have no offset.
 
 Crash safety: the writer closes its chunk at least every ``flush_interval_ns``
 of log time and flushes the file, so a crash or ``kill -9`` loses at most that
@@ -27,6 +31,7 @@ from mcap.writer import CompressionType, Writer
 
 from resdob.core import ResdobError, TimeNs, json_dumps, json_float
 from resdob.firmware_bridge import CanFrame
+from resdob.hil import foxglove
 
 PROFILE: Final = "resdob-hil"
 METADATA_NAME: Final = "resdob"
@@ -152,6 +157,9 @@ class McapRecorder:
         chunk_size: Uncompressed chunk size that closes a chunk (bytes).
         flush_interval_ns: Log time after which a chunk is closed and the file
             flushed even if the chunk is small: the most a crash can lose.
+        time_offset_ns: Added to every record's ``t_ns`` to give its MCAP log
+            time (payloads keep ``t_ns``): the wall-clock epoch of clock zero.
+        foxglove_topics: Derives the Foxglove channels from the records written.
     """
 
     def __init__(
@@ -161,6 +169,8 @@ class McapRecorder:
         *,
         chunk_size: int = 512 * 1024,
         flush_interval_ns: TimeNs = 1_000_000_000,
+        time_offset_ns: TimeNs = 0,
+        foxglove_topics: foxglove.FoxgloveTopics | None = None,
     ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -168,9 +178,17 @@ class McapRecorder:
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="resdob")
         self._channels: dict[str, int] = {}
-        for topic, (name, schema) in SCHEMAS.items():
-            sid = self._writer.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
-            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        self._fox = foxglove_topics
+        schema_ids: dict[str, int] = {}
+        topics = {**SCHEMAS, **(foxglove.SCHEMAS if foxglove_topics is not None else {})}
+        for topic, (name, schema) in topics.items():
+            if name not in schema_ids:
+                data = json.dumps(schema).encode()
+                schema_ids[name] = self._writer.register_schema(name=name, encoding="jsonschema", data=data)
+            self._channels[topic] = self._writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_ids[name]
+            )
+        self.time_offset_ns = int(time_offset_ns)
         meta = {k: json_dumps(v) for k, v in (metadata or {}).items()}
         self._writer.add_metadata(METADATA_NAME, meta)
         self._writer.flush()
@@ -188,16 +206,20 @@ class McapRecorder:
         with self._lock:
             if self._closed:
                 return
-            t = max(0, int(t_ns))
-            self._writer.add_message(
-                self._channels[topic], log_time=t, data=payload, publish_time=t, sequence=self.count
-            )
-            self.count += 1
+            t = max(0, int(t_ns) + self.time_offset_ns)
+            self._add(topic, t, payload)
+            if self._fox is not None:
+                for fox_topic, msg in self._fox.derive(topic, t, obj):
+                    self._add(fox_topic, t, foxglove.encode(msg))
             if self._last_flush is None:
                 self._last_flush = t
             elif t - self._last_flush >= self._flush_interval:
                 self._writer.flush()
                 self._last_flush = t
+
+    def _add(self, topic: str, t: TimeNs, payload: bytes) -> None:
+        self._writer.add_message(self._channels[topic], log_time=t, data=payload, publish_time=t, sequence=self.count)
+        self.count += 1
 
     def frame(self, direction: str, frame: CanFrame) -> None:
         """Transport tap: log a raw frame on ``/can/rx`` or ``/can/tx``."""

@@ -287,7 +287,8 @@ def check_log(path: str | Path, *, tolerance: float = 1e-6, barrier_tol: float =
     for name in ("never_drove_stale", "stale_reaction", "estop_respected", "car_estop_reaction"):
         report.checks[name] = True
     timing = log.messages("/hil/timing")
-    start = timing[0].log_time_ns if timing else (events[0][0] if events else 0)
+    # the harness clock (payload t_ns), not the MCAP log time, which newer logs offset to the wall clock
+    start = int(timing[0].data["t_ns"]) if timing else (events[0][0] if events else 0)
     last = dict.fromkeys(TELEMETRY, start)  # "never received" counts from the start of the run
     episode: dict[str, Any] | None = None  # an open stale-telemetry episode
     estop_engaged = False

@@ -18,6 +18,7 @@ from typing import Any
 from resdob.core import InvalidInputError, ManualClock, MonotonicClock, config_to_dict, seconds_to_ns
 from resdob.hil.agent import OnCarAgent, PolicyConfig, load_policy_checkpoint
 from resdob.hil.emulator import CarEmulator, EmulatorConfig, FaultPlan
+from resdob.hil.foxglove import FoxgloveTopics
 from resdob.hil.harness import Harness, HarnessConfig, NotArmedError, StepOutcome, run_lockstep, run_realtime
 from resdob.hil.log import McapRecorder
 from resdob.hil.methods import MethodConfig, WorldConfig, build_method, build_plant
@@ -65,8 +66,29 @@ class SessionSpec:
             "lockstep": self.lockstep,
             "duration_s": self.duration_s,
             "robot_radius": self.method.robot_radius,
-            "specs": [repr(s) for s in arena.SPECS],
+            "specs": [config_to_dict(s) for s in arena.SPECS],
+            "resdob_version": _version(),
         }
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("resdob")
+    except PackageNotFoundError:  # a source tree on PYTHONPATH without the installed metadata
+        return "unknown"
+
+
+def foxglove_topics(spec: SessionSpec) -> FoxgloveTopics:
+    """The Foxglove channels of a run in the arena."""
+    return FoxgloveTopics(
+        arena.SPECS,
+        arena.GOALS,
+        goal_radius=arena.GOAL_RADIUS_M,
+        robot_radius=spec.method.robot_radius,
+        wall_half_length=arena.HALF_SIDE_M,
+    )
 
 
 def run_session(spec: SessionSpec, record: str | Path | None = None, *, quiet: bool = True) -> dict[str, Any]:
@@ -77,6 +99,11 @@ def run_session(spec: SessionSpec, record: str | Path | None = None, *, quiet: b
         raise InvalidInputError(
             f"--emu-controller-id {spec.emulator.controller_id} != --controller-id {spec.harness.controller_id}: "
             "the emulated VESC would ignore every command"
+        )
+    if spec.interface == "virtual" and not spec.emulate:
+        raise InvalidInputError(
+            "--interface virtual without --emulate: nothing else is on an in-process virtual bus, so the car "
+            "would never answer (every step an e-stop); add --emulate, or name the car's bus (--interface socketcan)"
         )
     if spec.interface != "virtual" and not spec.harness.arm:
         # refuse before the bus is even opened: nothing may reach a real car unarmed
@@ -98,7 +125,13 @@ def run_session(spec: SessionSpec, record: str | Path | None = None, *, quiet: b
             config=spec.policy,
             background=spec.learn_in_background,
         )
-    recorder = McapRecorder(record, spec.metadata()) if record is not None else None
+    recorder = None
+    if record is not None:
+        # log times on the wall clock: clock zero (lock step) or now (monotonic) is the run's start
+        wall0_ns = time.time_ns()
+        offset_ns = wall0_ns - clock.now_ns()
+        meta = {**spec.metadata(), "start_wall_ns": wall0_ns, "log_time_offset_ns": offset_ns}
+        recorder = McapRecorder(record, meta, time_offset_ns=offset_ns, foxglove_topics=foxglove_topics(spec))
     host = CanBusTransport(spec.interface, channel, clock=clock)
     car_bus = CanBusTransport("virtual", channel, clock=clock) if spec.emulate else None
     emulator = None

@@ -372,7 +372,7 @@ def arena_from_log(path: Path, *, bin_s: float = 1.0) -> tuple[list[Trip], list[
     t_last = 0.0
     viol = 0
     for m in msgs:
-        t = m.log_time_ns / 1e9
+        t = int(m.data.get("t_ns", m.log_time_ns)) / 1e9  # harness clock: log times may be on the wall clock
         t_last = t
         d = m.data
         t_first = t if t_first is None else t_first
