@@ -10,6 +10,8 @@ PPO-Lagrangian (``--update-every`` decisions per update); the default is the
 scripted goal-seeking stand-in.
 ``resdob hil replay run.mcap --check`` re-runs observer, residual and filter on
 the log and verifies the safety properties; it exits 1 on any failure.
+``export-can``, ``decode-can``, ``dbc`` and ``replay`` of a candump/ASC/BLF log:
+see :mod:`resdob.app.commands.hil_can`.
 """
 
 from __future__ import annotations
@@ -24,12 +26,13 @@ HELP = "hardware-in-the-loop: run the F1/10 car (or its emulator) over CAN; reco
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """``run`` and ``replay`` sub-subcommands."""
+    from resdob.app.commands import hil_can
     from resdob.hil.agent import PolicyConfig
     from resdob.hil.emulator import EmulatorConfig, FaultPlan
     from resdob.hil.harness import HarnessConfig
     from resdob.hil.methods import MethodConfig, WorldConfig
 
-    sub = parser.add_subparsers(dest="hil_command", required=True, metavar="{run,replay}")
+    sub = parser.add_subparsers(dest="hil_command", required=True, metavar="{run,replay,export-can,decode-can,dbc}")
     run_p = sub.add_parser("run", help="run the arena commute through the harness", description=__doc__)
     run_p.add_argument("--json", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     run_p.add_argument("--interface", default="virtual", help="python-can interface: virtual, socketcan, ...")
@@ -52,13 +55,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
     rep = sub.add_parser("replay", help="replay a run log; --check verifies safety and watchdogs")
     rep.add_argument("--json", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
-    rep.add_argument("file", metavar="FILE.mcap")
+    rep.add_argument("file", metavar="FILE.mcap|.log|.asc|.blf")
     rep.add_argument(
         "--check", action="store_true", help="also check barriers and watchdog reactions; exit 1 on failure"
     )
     rep.add_argument("--tolerance", type=float, default=1e-6, help="allowed |replayed - logged| (default: 1e-6)")
     rep.add_argument("--barrier-tol", type=float, default=1e-3, help="allowed barrier violation while feasible (m)")
+    hil_can.add_replay_options(rep)
     rep.set_defaults(_hil=_replay)
+    hil_can.configure(sub)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -133,8 +138,12 @@ def _run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _replay(args: argparse.Namespace) -> dict[str, Any]:
+    from resdob.app.commands import hil_can
+    from resdob.hil.canlog import can_log_format
     from resdob.hil.replay import check_log, replay_log, summarise
 
+    if can_log_format(args.file) is not None:
+        return hil_can.replay(args)
     report = (
         check_log(args.file, tolerance=args.tolerance, barrier_tol=args.barrier_tol)
         if args.check
