@@ -9,6 +9,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 out=ci/logs
 mkdir -p "$out"
+# the logs' wall-clock start (log times = start + harness clock): fixed, so reruns are byte for byte
+export SOURCE_DATE_EPOCH="${SOURCE_DATE_EPOCH:-1798156800}"
 
 # 1. The paper's arena commute with RES-DOB-CBF, 50 % model error and wind, 20 s.
 resdob hil run --interface virtual --emulate --method res-dob-cbf --duration 20 \

@@ -113,3 +113,16 @@ def test_bad_geometry_is_rejected() -> None:
         FoxgloveTopics((), [], goal_radius=0.3, robot_radius=0.0, wall_half_length=1.0)
     with pytest.raises(InvalidInputError, match="wall_half_length"):
         FoxgloveTopics((), [], goal_radius=0.3, robot_radius=0.2, wall_half_length=math.nan)
+
+
+def test_lockstep_start_follows_source_date_epoch(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1798156800")
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    for path in (a, b):
+        run_session(SessionSpec(duration_s=0.3), path)
+    assert read_log(a).meta("start_wall_ns") == 1798156800 * 10**9
+    assert min(m.log_time_ns for m in read_log(a).iter_all()) == 1798156800 * 10**9
+    assert a.read_bytes() == b.read_bytes()  # lock step + a fixed start: reproducible logs
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "yesterday")
+    with pytest.raises(InvalidInputError, match="SOURCE_DATE_EPOCH"):
+        run_session(SessionSpec(duration_s=0.1), tmp_path / "c.mcap")

@@ -9,6 +9,7 @@ to whatever is on the bus (the car on ``socketcan``; that needs ``arm``).
 
 from __future__ import annotations
 
+import os
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -80,6 +81,24 @@ def _version() -> str:
         return "unknown"
 
 
+def start_wall_ns(*, lockstep: bool) -> int:
+    """The wall-clock start stamped on a recorded run, integer ns since the epoch.
+
+    A lock-step run takes ``SOURCE_DATE_EPOCH`` (seconds, the reproducible-builds
+    convention) when it is set, so that regenerating a log reproduces it byte for
+    byte; otherwise, and always in real time, the current time.
+
+    Raises:
+        InvalidInputError: ``SOURCE_DATE_EPOCH`` is not a non-negative integer.
+    """
+    raw = os.environ.get("SOURCE_DATE_EPOCH")
+    if not lockstep or raw is None:
+        return time.time_ns()
+    if not raw.strip().isdigit():
+        raise InvalidInputError(f"SOURCE_DATE_EPOCH must be a non-negative integer (seconds), got {raw!r}")
+    return int(raw) * 1_000_000_000
+
+
 def foxglove_topics(spec: SessionSpec) -> FoxgloveTopics:
     """The Foxglove channels of a run in the arena."""
     return FoxgloveTopics(
@@ -128,7 +147,7 @@ def run_session(spec: SessionSpec, record: str | Path | None = None, *, quiet: b
     recorder = None
     if record is not None:
         # log times on the wall clock: clock zero (lock step) or now (monotonic) is the run's start
-        wall0_ns = time.time_ns()
+        wall0_ns = start_wall_ns(lockstep=isinstance(clock, ManualClock))
         offset_ns = wall0_ns - clock.now_ns()
         meta = {**spec.metadata(), "start_wall_ns": wall0_ns, "log_time_offset_ns": offset_ns}
         recorder = McapRecorder(record, meta, time_offset_ns=offset_ns, foxglove_topics=foxglove_topics(spec))
