@@ -121,13 +121,19 @@ def test_replay_of_a_candump_log_through_the_harness(tmp_path) -> None:
 
 
 def test_bad_can_inputs_exit_2(tmp_path, capsys) -> None:
-    bad = tmp_path / "bad.log"
-    bad.write_text("this is not candump\n")
+    for name, content in (("bad.log", b"this is not candump\n"), ("bad.blf", b"garbage"), ("bad.asc", b"nonsense\n")):
+        (tmp_path / name).write_bytes(content)
+        assert main(["hil", "decode-can", str(tmp_path / name)]) == 2, name
+        assert main(["hil", "replay", str(tmp_path / name)]) == 2, name
+    good = tmp_path / "good.log"
+    export_can(CI_LOG, good)
+    assert main(["hil", "replay", str(good), "--method", "bogus"]) == 2
     assert main(["hil", "decode-can", str(tmp_path / "missing.log")]) == 2
     assert main(["hil", "decode-can", str(tmp_path / "x.txt")]) == 2
     assert main(["hil", "dbc", "--controller-id", "256"]) == 2
     assert main(["hil", "export-can", str(CI_LOG), "-o", str(tmp_path / "x.txt"), "--format", "log"]) == 0
     err = capsys.readouterr().err
+    assert "cannot read as a CAN log" in err and "no CAN frames" in err and "unknown method 'bogus'" in err
     assert "no such CAN log" in err and "controller id must be 0..255" in err
 
 

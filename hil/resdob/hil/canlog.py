@@ -17,6 +17,7 @@ does) takes them for 11-bit frames.
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +25,7 @@ from typing import Any, Final
 
 import can
 import cantools.database
+from can.io.blf import BLFParseError
 
 from resdob.core import Clock, InvalidInputError, ManualClock, ResdobError, TimeNs
 from resdob.firmware_bridge import CAR_TX, ESTOP_SOURCES, VESC_MESSAGES, CanFrame, Codec, FrameRejected
@@ -118,7 +120,8 @@ def read_can_log(path: str | Path) -> list[LoggedFrame]:
     """Every data or remote frame of a CAN log (error frames skipped), in file order.
 
     Raises:
-        InvalidInputError: Missing file, unsupported suffix, or a line/record python-can cannot parse.
+        InvalidInputError: Missing file, unsupported suffix, a line/record python-can
+            cannot parse, or no frame at all.
     """
     p = Path(path)
     if not p.is_file():
@@ -140,8 +143,10 @@ def read_can_log(path: str | Path) -> list[LoggedFrame]:
                 bool(msg.is_remote_frame),
             )
             out.append(LoggedFrame(frame, float(msg.timestamp), bool(msg.is_rx), str(msg.channel or "")))
-    except (ValueError, IndexError, KeyError, OSError, can.CanError) as err:
+    except (ValueError, IndexError, KeyError, OSError, EOFError, struct.error, BLFParseError, can.CanError) as err:
         raise InvalidInputError(f"{p}: cannot read as a CAN log: {type(err).__name__}: {err}") from err
+    if not out:
+        raise InvalidInputError(f"{p}: no CAN frames in the file (or none python-can could parse)")
     return out
 
 

@@ -103,22 +103,18 @@ def replay(args: argparse.Namespace) -> dict[str, Any]:
     """``hil replay`` of a CAN log: run the harness on its car frames, then replay/check the MCAP it recorded."""
     from dataclasses import replace
 
-    from resdob.core import InvalidInputError
     from resdob.hil.canlog import replay_can_log
     from resdob.hil.harness import HarnessConfig
     from resdob.hil.methods import MethodConfig
     from resdob.hil.replay import check_log, replay_log, summarise
     from resdob.hil.session import SessionSpec
 
-    try:
-        spec = SessionSpec(
-            method=replace(MethodConfig(), method=args.method),
-            harness=replace(HarnessConfig(), controller_id=args.controller_id),
-            interface="canlog",
-            emulate=False,
-        )
-    except (TypeError, ValueError) as err:
-        raise InvalidInputError(str(err)) from err
+    spec = SessionSpec(  # the configs validate the method name and the controller id
+        method=replace(MethodConfig(), method=args.method),
+        harness=replace(HarnessConfig(), controller_id=args.controller_id),
+        interface="canlog",
+        emulate=False,
+    )
     with tempfile.TemporaryDirectory(prefix="resdob-canlog-") as tmp:
         record = Path(args.record) if args.record else Path(tmp) / "replay.mcap"
         run = replay_can_log(args.file, spec, record)
