@@ -126,3 +126,17 @@ def test_lockstep_start_follows_source_date_epoch(tmp_path, monkeypatch) -> None
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "yesterday")
     with pytest.raises(InvalidInputError, match="SOURCE_DATE_EPOCH"):
         run_session(SessionSpec(duration_s=0.1), tmp_path / "c.mcap")
+
+
+def test_realtime_log_times_are_on_the_wall_clock(tmp_path) -> None:
+    path = tmp_path / "rt.mcap"
+    before = time.time_ns()
+    run_session(SessionSpec(duration_s=1.0, lockstep=False), path)
+    after = time.time_ns()
+    log = read_log(path)
+    start, offset = log.meta("start_wall_ns"), log.meta("log_time_offset_ns")
+    assert before <= start <= after and offset != start  # the monotonic clock does not start at 0
+    times = [m.log_time_ns for m in log.iter_all()]
+    assert times and before <= min(times) and max(times) <= after
+    state = log.messages("/hil/state")[0]
+    assert state.log_time_ns == state.data["t_ns"] + offset
