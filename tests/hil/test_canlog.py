@@ -113,6 +113,8 @@ def test_replay_of_a_candump_log_through_the_harness(tmp_path) -> None:
     assert main(["hil", "replay", str(log), "--check", "--record", str(rec)]) == 0
     rerun = read_log(rec)
     assert rerun.meta("can_log") == "bus.log" and len(rerun.messages("/hil/state")) > 1000
+    first = read_can_log(log)[0].timestamp_s
+    assert rerun.meta("log_time_offset_ns") == round(first * 1e9)
     asc = tmp_path / "bus.asc"
     export_can(CI_LOG, asc)
     assert main(["hil", "replay", str(asc)]) == 0

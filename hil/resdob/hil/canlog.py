@@ -293,6 +293,8 @@ def replay_can_log(path: str | Path, spec: Any, record: str | Path) -> dict[str,
     :class:`~resdob.hil.session.SessionSpec`) one period at a time on a manual
     clock, from the log's first frame until one stale timeout after its last,
     so the end of the log is seen as stale telemetry and answered by a brake.
+    The recorded log times start at the CAN log's first timestamp (epoch
+    seconds in candump and BLF logs).
 
     Returns:
         Steps run, frames delivered and sent, and the record path.
@@ -308,7 +310,10 @@ def replay_can_log(path: str | Path, spec: Any, record: str | Path) -> dict[str,
 
     p = Path(path)
     cid = spec.harness.controller_id
-    frames = car_frames(read_can_log(p), cid)
+    logged = read_can_log(p)
+    frames = car_frames(logged, cid)
+    # the log's own clock for the MCAP log times: candump and BLF logs hold epoch times, ASC often 0
+    offset = max(0, round(logged[0].timestamp_s * _NS))
     vesc_ids = {Codec(controller_id=cid).bus_id(name) for name in VESC_MESSAGES}
     if not any(f.is_extended_id and f.arbitration_id in vesc_ids for f in frames):
         raise InvalidInputError(f"{p}: no VESC telemetry from controller id {cid} (wrong --controller-id?)")
@@ -317,9 +322,17 @@ def replay_can_log(path: str | Path, spec: Any, record: str | Path) -> dict[str,
     task = CommuteTask()
     period = spec.harness.period_ns
     method = build_method(spec.method, period, task)
-    meta = {**spec.metadata(), "can_log": p.name, "log_time_offset_ns": 0}
+    # lock step on a manual clock: any learning runs inline, as the replay of this log will assume
+    meta = {
+        **spec.metadata(),
+        "can_log": p.name,
+        "log_time_offset_ns": offset,
+        "start_wall_ns": offset,
+        "lockstep": True,
+        "learn_in_background": False,
+    }
     steps = (transport.end_ns + spec.harness.stale_timeout_ns) // period + 2
-    with McapRecorder(record, meta, foxglove_topics=foxglove_topics(spec)) as recorder:
+    with McapRecorder(record, meta, time_offset_ns=offset, foxglove_topics=foxglove_topics(spec)) as recorder:
         harness = Harness(transport, method, clock, spec.harness, recorder=recorder, task=task)
         try:
             for k in range(int(steps)):
