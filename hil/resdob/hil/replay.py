@@ -143,7 +143,7 @@ def _check(kind: str, v: Any) -> bool:
 
 
 FIELDS: dict[str, dict[str, str]] = {
-    "/hil/timing": {"step": "int", "mode": "str", "period_ns": "int"},
+    "/hil/timing": {"t_ns": "int", "step": "int", "mode": "str", "period_ns": "int"},
     "/hil/state": {"step": "int", "t_ns": "int", "x": "vec", "fresh": "bool?", "t_meas_ns": "int?", "u_prev": "vec?"},
     "/hil/policy_action": {"step": "int", "u": "vec"},
     "/hil/filtered_action": {"step": "int", "u": "vec", "feasible": "bool"},
@@ -466,12 +466,13 @@ def check_log(path: str | Path, *, tolerance: float = 1e-6, barrier_tol: float =
     for name in ("never_drove_stale", "stale_reaction", "estop_respected", "car_estop_reaction", "certified_only"):
         report.checks[name] = True
     timing = log.messages("/hil/timing")
-    step_t = [m.log_time_ns for m in timing]
+    # the harness clock (payload t_ns), not the MCAP log time, which newer logs offset to the wall clock
+    step_t = [int(_record(m, log.path)["t_ns"]) for m in timing]
     step_k = [int(_record(m, log.path)["step"]) for m in timing]
     has_filter = bool(log.messages("/hil/barriers")) or any(
         f.get("solver") not in (None, "none") for f in filt.values()
     )
-    start = timing[0].log_time_ns if timing else (events[0][0] if events else 0)
+    start = step_t[0] if timing else (events[0][0] if events else 0)
     last = dict.fromkeys(TELEMETRY, start)  # "never received" counts from the start of the run
     episode: dict[str, Any] | None = None  # an open stale-telemetry episode
     estop_engaged = False
