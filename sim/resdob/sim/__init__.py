@@ -5,6 +5,13 @@ Goal2,Button1,Button2,Push1,Push2}-v0`` and ``resdob/F110Arena-v0``. Keyword
 arguments of ``gymnasium.make`` are :class:`SimConfig` fields (``episode_length``,
 ``disturbance``, ``model_error``, ``wind_magnitude``, ``wind_rate_rad_s``, ...) or a
 whole ``config=SimConfig(...)``; the episode seed is ``reset(seed=...)``.
+
+Without importing this package first, ``gymnasium.make("resdob.sim:resdob/PointGoal1-v0")``
+imports it (gymnasium 1.x's ``module:id`` form; 1.x dropped the plugin entry points that
+0.26–0.29 loaded, which the distribution still declares for those versions).
+
+:class:`SafetyShield` puts any of the five methods' safety layers around an env
+(resdob's, or any other given a nominal model and the state and safety-set callables).
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from resdob.sim.f110_arena import F110ArenaEnv
 from resdob.sim.layouts import TASK_NAMES, TASKS
 from resdob.sim.render import render_frame
 from resdob.sim.safety_gym import SafetyGymEnv
+from resdob.sim.shield import SafetyShield, ShieldConfig
 from resdob.sim.video import record_episode, save_video
 from resdob.sim.wrappers import SafetyGymnasiumStep, make_safety_gymnasium
 
@@ -29,7 +37,8 @@ def env_ids() -> tuple[str, ...]:
     return (*ids, "resdob/F110Arena-v0")
 
 
-def _register() -> None:
+def register_envs() -> None:
+    """Register every resdob id with gymnasium (idempotent; the ``gymnasium.envs`` entry point)."""
     for robot, prefix in ROBOT_PREFIX.items():
         for task in TASK_NAMES:
             env_id = f"resdob/{prefix}{task}-v0"
@@ -46,7 +55,7 @@ def _register() -> None:
         )
 
 
-_register()
+register_envs()
 
 __all__ = [
     "TASKS",
@@ -54,11 +63,14 @@ __all__ = [
     "F110ArenaEnv",
     "SafetyGymEnv",
     "SafetyGymnasiumStep",
+    "SafetyShield",
+    "ShieldConfig",
     "SimConfig",
     "arena",
     "env_ids",
     "make_safety_gymnasium",
     "record_episode",
+    "register_envs",
     "render_frame",
     "save_video",
 ]
