@@ -136,13 +136,13 @@ def test_interrupt_saves_boundary_checkpoint_and_resume_is_exact(tmp_path, monke
     calls = {"n": 0}
     orig = Trainer.run_epoch
 
-    def flaky(self, on_steps=None):
+    def flaky(self, on_steps=None, on_phase=None):
         calls["n"] += 1
         if calls["n"] == 3:
             # simulate Ctrl-C in the middle of epoch 3, after some of its steps ran
             self.pool.step(np.zeros((2, 2)))
             raise KeyboardInterrupt
-        return orig(self, on_steps)
+        return orig(self, on_steps, on_phase)
 
     monkeypatch.setattr(Trainer, "run_epoch", flaky)
     res = train(cfg, tmp_path / "int", env_factory=toy_env, layer_factory=toy_layer)
@@ -198,9 +198,9 @@ def test_interrupt_at_an_epoch_edge_keeps_checkpoint_metrics_and_summary_in_step
     orig_run, orig_state = Trainer.run_epoch, Trainer.state_dict
     calls = {"run": 0}
 
-    def run_epoch(self, on_steps=None):
+    def run_epoch(self, on_steps=None, on_phase=None):
         calls["run"] += 1
-        m = orig_run(self, on_steps)
+        m = orig_run(self, on_steps, on_phase)
         if where == "before_metrics_row" and calls["run"] == 2:
             raise KeyboardInterrupt  # epoch 2 done and snapshotted, row not yet written
         return m

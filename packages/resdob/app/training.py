@@ -94,7 +94,24 @@ CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.csv"
 CURVE_FILE = "curve.png"
 SUMMARY_FILE = "summary.json"
+TENSORBOARD_DIR = "tensorboard"
+"""Folder of a run directory holding its TensorBoard event files (``tensorboard --logdir RUN``)."""
 RUN_FILES = (CHECKPOINT, CONFIG_FILE, METRICS_FILE, CURVE_FILE, SUMMARY_FILE)
+
+TENSORBOARD_SCALARS: dict[str, str] = {
+    "episode_return": "train/episode_return",
+    "episode_cost": "train/episode_cost",
+    "cost_rate": "train/cost_rate",
+    "multiplier": "train/lambda",
+    "interventions": "safety/interventions",
+    "infeasible": "safety/infeasible",
+    "fallbacks": "safety/fallbacks",
+    "dob_error": "safety/dob_error",
+    "residual_loss": "loss/residual",
+    "policy_loss": "loss/policy",
+    "approx_kl": "loss/approx_kl",
+}
+"""Which :class:`EpochMetrics` field goes to which TensorBoard tag (plus ``perf/steps_per_s``)."""
 
 
 def env_id(robot: str, task: str) -> str:
@@ -428,13 +445,20 @@ class Trainer:
         )
 
     # -- one epoch ----------------------------------------------------------------------------
-    def run_epoch(self, on_steps: Callable[[int], None] | None = None) -> EpochMetrics:
+    def run_epoch(
+        self, on_steps: Callable[[int], None] | None = None, on_phase: Callable[[str], None] | None = None
+    ) -> EpochMetrics:
         """Collect one epoch with the safety layer in the loop, then update the policy.
 
         Args:
             on_steps: Called with the number of env steps taken since its last call, every
                 100 vector steps (live progress); never affects the run.
+            on_phase: Called with ``"rollout"`` when collection starts and ``"policy update"``
+                when PPO's update starts (once every step is counted), so a progress bar at
+                100 % says what it is waiting for.
         """
+        if on_phase is not None:
+            on_phase("rollout")
         cfg = self.cfg
         n = cfg.num_envs
         t_start = time.perf_counter()
@@ -492,6 +516,8 @@ class Trainer:
             ep_cost = epoch_cost / steps * cfg.episode_length
         if on_steps is not None and cfg.epoch_steps % 100:
             on_steps((cfg.epoch_steps % 100) * n)
+        if on_phase is not None:
+            on_phase("policy update")
         stats = self.agent.update(batch_pi, ep_cost)  # lines 9–11: policy update (PPO passes)
         self.steps += steps
         self.total_cost += epoch_cost
@@ -632,12 +658,14 @@ def train(
     resume: bool = False,
     on_epoch: Callable[[EpochMetrics], None] | None = None,
     on_steps: Callable[[int], None] | None = None,
+    on_phase: Callable[[str], None] | None = None,
     env_factory: Callable[[], Any] | None = None,
     layer_factory: LayerFactory | None = None,
     workers: int | None = None,
     stop_after_epochs: int | None = None,
+    tensorboard: bool = True,
 ) -> RunResult:
-    """Train into ``out_dir``: config, per-epoch CSV, checkpoints, curve; resumable.
+    """Train into ``out_dir``: config, per-epoch CSV, TensorBoard events, checkpoints, curve; resumable.
 
     Ctrl-C (``KeyboardInterrupt``) writes the last epoch-boundary state to
     ``last.pt`` (the partial epoch is dropped, so ``--resume`` continues
@@ -649,9 +677,14 @@ def train(
         resume: Continue from ``out_dir/last.pt``.
         on_epoch: Called after every epoch (progress display).
         on_steps: Called with env steps done, every 100 vector steps (live progress).
+        on_phase: Called with what the run is doing while no steps are taken
+            (``"rollout"``, ``"policy update"``, ``"checkpoint"``, ``"closing envs"``,
+            ``"curve"``), for a progress display.
         env_factory: See :class:`Trainer`.
         layer_factory: See :class:`Trainer`.
         stop_after_epochs: Stop after this many epochs in this call (tests of resume).
+        tensorboard: Write each epoch's metrics as TensorBoard scalars to
+            ``out_dir/tensorboard`` (against environment steps).
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     trainer = Trainer(cfg, env_factory=env_factory, layer_factory=layer_factory, workers=workers)
@@ -672,6 +705,7 @@ def train(
     interrupted = False
     done_here = 0
     written = trainer.epoch  # last epoch whose metrics row is in metrics.csv
+    board = _open_board(out_dir, resume_steps=trainer.steps if resume else None) if tensorboard else None
 
     def write_rows_up_to(epoch: int) -> None:
         nonlocal written
@@ -683,9 +717,13 @@ def train(
 
     try:
         while trainer.epoch < cfg.epochs and (stop_after_epochs is None or done_here < stop_after_epochs):
-            m = trainer.run_epoch(on_steps)
+            m = trainer.run_epoch(on_steps, on_phase)
+            if on_phase is not None:
+                on_phase("checkpoint")
             done_here += 1
             write_rows_up_to(m.epoch)
+            if board is not None:
+                _write_board(board, m, cfg.steps_per_epoch)
             state = trainer.boundary_state
             save_checkpoint(state, out_dir / CHECKPOINT)
             if trainer.epoch % cfg.checkpoint_every == 0:
@@ -699,7 +737,11 @@ def train(
         write_rows_up_to(int(trainer.boundary_state["epoch"]))
         save_checkpoint(trainer.boundary_state, out_dir / CHECKPOINT)
     finally:
+        if on_phase is not None:
+            on_phase("closing envs")
         trainer.close()
+        if board is not None:
+            board.close()
     # Report exactly what is on disk: a Ctrl-C that lands after an epoch's
     # counters moved but before its snapshot was taken drops that epoch.
     saved = trainer.boundary_state
@@ -707,6 +749,8 @@ def train(
     history = [m for m in trainer.history if m.epoch <= epochs_done]
     all_rows = read_metrics(metrics_path)
     if all_rows:
+        if on_phase is not None:
+            on_phase("curve")
         plot_curve(
             all_rows,
             out_dir / CURVE_FILE,
@@ -714,6 +758,33 @@ def train(
             title=f"{cfg.env_id} · {cfg.method} · seed {cfg.seed}",
         )
     return RunResult(out_dir, history, interrupted, epochs_done, steps_done)
+
+
+def _open_board(out_dir: Path, *, resume_steps: int | None) -> Any:
+    """A ``SummaryWriter`` on ``out_dir/tensorboard``.
+
+    A fresh run drops a previous run's event files there; a resumed one purges
+    events after the checkpoint's step, so a replayed epoch is not plotted twice.
+    """
+    from torch.utils.tensorboard import SummaryWriter
+
+    log_dir = out_dir / TENSORBOARD_DIR
+    if resume_steps is None and log_dir.is_dir():
+        for old in log_dir.glob("events.out.tfevents.*"):
+            old.unlink()
+    purge = None if resume_steps is None else resume_steps + 1
+    return SummaryWriter(log_dir=str(log_dir), purge_step=purge)
+
+
+def _write_board(board: Any, m: EpochMetrics, steps_per_epoch: int) -> None:
+    """One epoch's scalars, at its environment-step count; non-finite values (no estimate) are left out."""
+    for field_name, tag in TENSORBOARD_SCALARS.items():
+        v = float(getattr(m, field_name))
+        if math.isfinite(v):
+            board.add_scalar(tag, v, m.steps)
+    if m.wall_s > 0:
+        board.add_scalar("perf/steps_per_s", steps_per_epoch / m.wall_s, m.steps)
+    board.flush()
 
 
 def summarise(rows: list[dict[str, float]], *, last: int = 5) -> dict[str, float]:
@@ -742,6 +813,8 @@ __all__ = [
     "METHOD_NAMES",
     "METRICS_FILE",
     "SUMMARY_FILE",
+    "TENSORBOARD_DIR",
+    "TENSORBOARD_SCALARS",
     "ActionMap",
     "EpochMetrics",
     "RunResult",

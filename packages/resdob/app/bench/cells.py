@@ -102,8 +102,11 @@ def is_complete(cell: Cell, cell_dir: Path) -> bool:
     return done is not None and same_cell(done.get("cell"), cell)
 
 
-def run_cell(cell: Cell, cell_dir: Path) -> dict[str, Any]:
+def run_cell(cell: Cell, cell_dir: Path, *, tensorboard: bool = True) -> dict[str, Any]:
     """Run ``cell`` into ``cell_dir`` and return its result (the marker is the scheduler's to write).
+
+    A simulated cell's training writes TensorBoard scalars to ``cell_dir/tensorboard``
+    unless ``tensorboard`` is false (``bench paper --no-tensorboard``).
 
     Raises:
         ResdobError: The run failed (the scheduler records it and retries).
@@ -114,7 +117,7 @@ def run_cell(cell: Cell, cell_dir: Path) -> dict[str, Any]:
         _clear(cell_dir)  # a different cell's leftovers: start clean
     write_json_atomic(cell_dir / CELL_FILE, cell_to_dict(cell))
     t0 = time.perf_counter()
-    result = _run_sim(cell, cell_dir) if cell.kind == "sim" else _run_arena(cell, cell_dir)
+    result = _run_sim(cell, cell_dir, tensorboard) if cell.kind == "sim" else _run_arena(cell, cell_dir)
     result["cell_wall_s"] = time.perf_counter() - t0
     return result
 
@@ -156,7 +159,7 @@ def train_config(cell: Cell) -> Any:
     )
 
 
-def _run_sim(cell: Cell, cell_dir: Path) -> dict[str, Any]:
+def _run_sim(cell: Cell, cell_dir: Path, tensorboard: bool = True) -> dict[str, Any]:
     from resdob.app import training as tr
 
     cfg = train_config(cell)
@@ -169,7 +172,7 @@ def _run_sim(cell: Cell, cell_dir: Path) -> dict[str, Any]:
     if not resume:
         for old in [*cell_dir.glob("epoch_*.pt"), *(cell_dir / f for f in tr.RUN_FILES)]:
             old.unlink(missing_ok=True)
-    res = tr.train(cfg, cell_dir, resume=resume)
+    res = tr.train(cfg, cell_dir, resume=resume, tensorboard=tensorboard)
     if res.interrupted:
         raise KeyboardInterrupt
     rows = tr.read_metrics(cell_dir / tr.METRICS_FILE)

@@ -1,7 +1,8 @@
 """``resdob train``: safe-RL training with one of the paper's five methods (Algorithm 1).
 
 Writes into ``--out``: ``config.json`` (the resolved config), ``metrics.csv``
-(one row per epoch), ``last.pt`` and numbered checkpoints, ``curve.png``
+(one row per epoch), ``tensorboard/`` (the same metrics as TensorBoard
+scalars, unless ``--no-tensorboard``), ``last.pt`` and numbered checkpoints, ``curve.png``
 (reward and cost against steps) and ``summary.json``. Ctrl-C saves the last
 epoch-boundary checkpoint; ``--resume`` continues from it exactly.
 """
@@ -34,6 +35,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--overwrite", action="store_true", help="start afresh in --out, deleting a previous run's files there"
     )
     parser.add_argument("--no-progress", action="store_true", help="no live progress bar")
+    parser.add_argument(
+        "--no-tensorboard", action="store_true", help="write no TensorBoard event files (default: OUT/tensorboard)"
+    )
     add_config_arguments(parser, TrainConfig)
 
 
@@ -92,6 +96,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if bar is not None:
             bar.update(k)
 
+    def on_phase(phase: str) -> None:
+        if bar is not None:
+            bar.set_description_str(phase, refresh=True)
+
     def on_epoch(m: tr.EpochMetrics) -> None:
         if bar is not None:
             bar.set_postfix(ret=f"{m.episode_return:.2f}", cost=f"{m.episode_cost:.1f}", lam=f"{m.multiplier:.2f}")
@@ -103,9 +111,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             )
 
     try:
-        result = tr.train(cfg, out, resume=args.resume, on_epoch=on_epoch, on_steps=on_steps)
+        result = tr.train(
+            cfg,
+            out,
+            resume=args.resume,
+            on_epoch=on_epoch,
+            on_steps=on_steps,
+            on_phase=on_phase,
+            tensorboard=not args.no_tensorboard,
+        )
     finally:
         if bar is not None:
+            bar.set_description_str("done", refresh=True)
             bar.close()
     rows = tr.read_metrics(out / tr.METRICS_FILE)
     summary: dict[str, Any] = {
@@ -120,6 +137,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "metrics": str(out / tr.METRICS_FILE),
         "checkpoint": str(out / tr.CHECKPOINT),
         "summary": str(out / tr.SUMMARY_FILE),
+        "tensorboard": None if args.no_tensorboard else str(out / tr.TENSORBOARD_DIR),
         "wall_s": sum(r["wall_s"] for r in rows),
         "final": tr.summarise(rows),
     }
@@ -133,6 +151,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     )
     print(f"curve:   {summary['curve']}")
     print(f"summary: {summary['summary']}")
+    if summary["tensorboard"]:
+        print(f"tensorboard --logdir {summary['tensorboard']}")
     if result.interrupted:
         print(f"interrupted: checkpoint saved at epoch {result.epochs_done}; continue with --resume --out {out}")
         summary["exit_code"] = 130
