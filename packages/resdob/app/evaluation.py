@@ -6,6 +6,7 @@ checkpointed weights (no online updates), the observer runs as in training.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -16,7 +17,12 @@ from typing import Any
 import numpy as np
 
 from resdob.app.training import CHECKPOINT, LayerFactory, Trainer, derive_seed, load_checkpoint, load_config, make_env
-from resdob.core import InvalidInputError
+from resdob.core import InvalidInputError, json_dumps
+
+EVAL_DIR = "eval"
+"""Default folder of ``resdob eval``'s files, inside the run directory."""
+REPORT_FILE = "eval.json"
+EPISODES_FILE = "episodes.csv"
 
 
 @dataclass
@@ -101,6 +107,24 @@ def evaluate(
         "per_episode": [dataclasses.asdict(r) for r in reports],
         "video": None if video is None else str(video),
     }
+
+
+def save_report(report: dict[str, Any], out_dir: Path) -> dict[str, str]:
+    """Write ``report`` to ``out_dir/eval.json`` and its episodes to ``out_dir/episodes.csv``.
+
+    Returns:
+        The two paths, as ``{"report": ..., "episodes": ...}``.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {"report": str(out_dir / REPORT_FILE), "episodes": str(out_dir / EPISODES_FILE)}
+    (out_dir / REPORT_FILE).write_text(json_dumps({**report, "files": paths}, indent=2, sort_keys=True))
+    fields = [f.name for f in dataclasses.fields(EpisodeReport)]
+    with (out_dir / EPISODES_FILE).open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=["episode", *fields])
+        writer.writeheader()
+        for i, row in enumerate(report["per_episode"]):
+            writer.writerow({"episode": i, **row})
+    return paths
 
 
 def _write_video(path: Path, frames: list[Any], *, fps: int) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import functools
 import os
 import platform
 import shlex
@@ -39,6 +40,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--no-ray", action="store_true", help="run cells in local processes even if Ray is installed")
     p.add_argument("--max-retries", type=int, default=2, help="retries of a failed cell (default: 2)")
     p.add_argument("--dry-run", action="store_true", help="list the cells and the time estimate; run nothing")
+    p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files in the cells' folders")
     p.set_defaults(_bench=_paper)
     e = sub.add_parser(
         "estimate", help="measure per-step throughput at a scale's settings and estimate the grid's wall time"
@@ -98,9 +100,26 @@ def _estimates(throughput: Any, workers: int) -> dict[str, float]:
     return {name: estimate_seconds(build_grid(s), throughput, workers) for name, s in SCALES.items()}
 
 
+def estimate_worker_counts(workers: int) -> list[int]:
+    """The worker counts a dry run estimates for: powers of two up to 16, and ``workers``."""
+    return sorted({1, 2, 4, 8, 16, workers})
+
+
+def format_estimates(table: dict[str, list[float]], counts: list[int]) -> list[str]:
+    """A table of estimated wall time, minutes: one row per scale, one column per worker count."""
+    width = max(len(name) for name in table)
+    cols = [f"{w} worker{'s' if w != 1 else ''}" for w in counts]
+    colw = max(10, *(len(c) for c in cols)) + 1
+    lines = ["estimated wall time, min (at the default throughput; `bench estimate` measures it):"]
+    lines.append(" " * (width + 2) + "".join(c.rjust(colw) for c in cols))
+    for name, secs in table.items():
+        lines.append(name.ljust(width + 2) + "".join(f"{v / 60:.1f}".rjust(colw) for v in secs))
+    return lines
+
+
 def _paper(args: argparse.Namespace) -> dict[str, Any]:
-    from resdob.app.bench.cells import read_done
-    from resdob.app.bench.grid import build_grid, get_scale
+    from resdob.app.bench.cells import read_done, run_cell
+    from resdob.app.bench.grid import SCALES, build_grid, estimate_seconds, get_scale
     from resdob.app.bench.report import build_report
     from resdob.app.bench.runner import ray_available, run_grid
 
@@ -120,8 +139,17 @@ def _paper(args: argparse.Namespace) -> dict[str, Any]:
         est = _estimates(thr, args.workers)
         for c in cells:
             print(f"  {c.cell_id}")
-        print("  estimated wall time on", args.workers, "workers:", {k: f"{v / 60:.1f} min" for k, v in est.items()})
-        return {"scale": scale.name, "cells": [c.cell_id for c in cells], "estimate_s": est, "dry_run": True}
+        worker_counts = estimate_worker_counts(args.workers)
+        table = {name: [estimate_seconds(build_grid(s), thr, w) for w in worker_counts] for name, s in SCALES.items()}
+        for line in format_estimates(table, worker_counts):
+            print("  " + line)
+        return {
+            "scale": scale.name,
+            "cells": [c.cell_id for c in cells],
+            "estimate_s": est,
+            "estimate_s_by_workers": {name: dict(zip(worker_counts, v)) for name, v in table.items()},
+            "dry_run": True,
+        }
     started = dt.datetime.now(dt.UTC)
 
     def on_event(kind: str, cell: Any, info: dict[str, Any]) -> None:
@@ -142,6 +170,7 @@ def _paper(args: argparse.Namespace) -> dict[str, Any]:
         workers=args.workers,
         ray_address=args.ray_address,
         max_retries=args.max_retries,
+        job=functools.partial(run_cell, tensorboard=not args.no_tensorboard),
         on_event=on_event,
     )
     results = [d for c in cells if (d := read_done(out / c.cell_id)) is not None]
