@@ -45,13 +45,13 @@ def register_envs() -> None:
             if env_id not in gymnasium.registry:
                 gymnasium.register(
                     id=env_id,
-                    entry_point="resdob.sim.safety_gym:SafetyGymEnv",
+                    entry_point="resdob.sim.human:safety_gym",
                     kwargs={"robot": robot, "task": task},
                     disable_env_checker=True,
                 )
     if "resdob/F110Arena-v0" not in gymnasium.registry:
         gymnasium.register(
-            id="resdob/F110Arena-v0", entry_point="resdob.sim.f110_arena:F110ArenaEnv", disable_env_checker=True
+            id="resdob/F110Arena-v0", entry_point="resdob.sim.human:f110_arena", disable_env_checker=True
         )
 
 

@@ -84,8 +84,16 @@ class ResdobEnv(gym.Env):
         overrides: dict[str, Any] | None = None,
     ) -> None:
         self.config = build_config(config, overrides or {})
+        if render_mode == "human":
+            raise InvalidInputError(
+                f"{type(self).__name__} draws rgb_array frames; for a window use "
+                "gymnasium.make(ENV_ID, render_mode='human') (needs pygame) or wrap an rgb_array env in "
+                "gymnasium.wrappers.HumanRendering"
+            )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise InvalidInputError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+            raise InvalidInputError(
+                f"render_mode must be None, 'rgb_array' or (through gymnasium.make) 'human', got {render_mode!r}"
+            )
         self.render_mode = render_mode
         self.robot_model: RobotModel = make_robot(robot)
         self.robot: str = robot
