@@ -288,6 +288,14 @@ def reduced_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+def test_sim_cells_write_tensorboard_events_unless_told_not_to(reduced_run: Path, tmp_path: Path) -> None:
+    sim = [c for c in build_grid(REDUCED) if c.kind == "sim"]
+    for c in sim:
+        assert list((reduced_run / c.cell_id / "tensorboard").glob("events.out.tfevents.*")), c.cell_id
+    run_cell(sim[0], tmp_path / "off", tensorboard=False)
+    assert (tmp_path / "off" / "metrics.csv").exists() and not (tmp_path / "off" / "tensorboard").exists()
+
+
 def test_reduced_smoke_cells_hold_real_runs(reduced_run: Path) -> None:
     for c in build_grid(REDUCED):
         d = reduced_run / c.cell_id
