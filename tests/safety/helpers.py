@@ -150,7 +150,7 @@ class TripleIntegrator:
 
 def perturbed(model: Any, factor: float) -> Any:
     """``model`` with every identified parameter scaled by ``factor``."""
-    names = getattr(model, "identified_params", ())
+    names = model.identified_params
     return dataclasses.replace(model, **{n: getattr(model, n) * factor for n in names})
 
 

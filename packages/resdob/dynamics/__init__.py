@@ -31,7 +31,7 @@ from resdob.dynamics.forces import (
     pacejka_lateral,
     point_wrench,
 )
-from resdob.dynamics.nominal import STATE_NAMES, CarNominal, F110Nominal, PointNominal
+from resdob.dynamics.nominal import STATE_NAMES, CarNominal, F110Nominal, NominalModel, PointNominal
 from resdob.dynamics.plants import (
     FORCE_LAWS,
     INITIAL_ACTUATOR,
@@ -71,6 +71,7 @@ __all__ = [
     "F110Plant",
     "F110PlantConfig",
     "ModelError",
+    "NominalModel",
     "PointNominal",
     "PointParams",
     "PointPlant",

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Protocol, TypeVar
+from typing import ClassVar, Protocol, TypeVar
 
 import numpy as np
 
@@ -79,7 +79,13 @@ class Wind:
         return self.magnitude * abs(self.rate_rad_s)
 
 
-M = TypeVar("M")
+class IdentifiedModel(Protocol):
+    """A model whose parameters were identified: :class:`ModelError` perturbs exactly these."""
+
+    identified_params: ClassVar[tuple[str, ...]]
+
+
+M = TypeVar("M", bound=IdentifiedModel)
 
 
 @dataclass(frozen=True)
@@ -113,11 +119,14 @@ class ModelError:
 
     def apply(self, nominal: M) -> M:
         """A copy of ``nominal`` with its identified parameters perturbed."""
-        names = getattr(nominal, "identified_params", None)
+        try:
+            names = nominal.identified_params
+        except AttributeError:  # untyped callers: the same clear error as an empty list
+            names = ()
         if not names or not dataclasses.is_dataclass(nominal):
             raise InvalidInputError(f"ModelError: {nominal!r} has no identified_params to perturb")
         changes = {n: getattr(nominal, n) * k for n, k in self.factors(tuple(names)).items()}
-        return dataclasses.replace(nominal, **changes)  # type: ignore[type-var]
+        return dataclasses.replace(nominal, **changes)
 
 
 class _TruthPlant(Protocol):

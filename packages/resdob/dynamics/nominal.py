@@ -327,3 +327,7 @@ class F110Nominal(_KinematicBase):
     def steering_input(delta: float) -> float:
         """Steering input ``s = tan δ`` for a front-wheel angle δ (rad)."""
         return math.tan(delta)
+
+
+NominalModel = PointNominal | CarNominal | F110Nominal
+"""The three robots' nominal models: control-affine models with identified parameters."""

@@ -11,10 +11,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from resdob.core import ControlAffineModel, InvalidInputError
+from resdob.core import InvalidInputError
 from resdob.sim.world import RobotBodySpec
+
+if TYPE_CHECKING:
+    from resdob.dynamics import NominalModel
 
 ROBOTS = ("point", "car", "f110")
 
@@ -38,7 +41,7 @@ class RobotModel:
 
     kind: str
     body: RobotBodySpec
-    nominal: ControlAffineModel
+    nominal: NominalModel
     law: Callable[..., Any]
     params: Any
     act_dim: int
@@ -82,7 +85,7 @@ def make_robot(kind: str, *, use_model_file: bool = True) -> RobotModel:
     urdf = str(model_path(kind)) if use_model_file else None
     radius = ROBOT_RADIUS_M[kind]
     params: Any
-    nominal: ControlAffineModel
+    nominal: NominalModel
     if kind == "point":
         params, nominal = PointParams(), PointNominal()
         izz = params.yaw_inertia

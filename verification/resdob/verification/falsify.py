@@ -28,6 +28,7 @@ from typing import Any, Literal
 import numpy as np
 
 from resdob.core import Circle, HalfPlane, InvalidInputError, SafetyContext, SafetySpec, option
+from resdob.methods import SafetyOptions
 
 FilterMode = Literal["robust", "dob-no-margin", "nominal"]
 """``robust``: DOB-CBF with ``d̂`` and the ``‖∂ψ/∂x‖·γ`` margin (the certified filter);
@@ -48,16 +49,20 @@ def robot_radius(robot: str) -> float:
         return ROBOT_RADIUS_M[robot]
 
 
+_SAFETY = SafetyOptions()
+"""The defaults that training, the car and the CLI use."""
+
+
 @dataclass(frozen=True)
 class LoopSettings:
-    """Filter and observer settings of the closed loop (defaults mirror ``resdob.app`` SafetySettings)."""
+    """Filter and observer settings of the closed loop (defaults: the shared :class:`SafetyOptions`)."""
 
-    alphas: tuple[float, ...] = option((3.0, 3.0), help="HOCBF class-K gains α₁, α₂ (1/s)")
-    dob_a: float = option(1.0, help="observer gain a (1/s)")
-    dob_channels: tuple[int, ...] = option((0, 1, 2, 3), help="state rows the observer estimates")
-    dob_l_t: float = option(2.0, help="declared Lipschitz constant of d in time (for γ)")
-    dob_theta: float = option(5.0, help="declared bound on ‖d‖ (for γ)")
-    gamma_cap: float = option(0.5, help="γ used before the observer has converged")
+    alphas: tuple[float, ...] = option(_SAFETY.alphas, help="HOCBF class-K gains α₁, α₂ (1/s)")
+    dob_a: float = option(_SAFETY.dob_a, help="observer gain a (1/s)")
+    dob_channels: tuple[int, ...] = option(_SAFETY.dob_channels, help="state rows the observer estimates")
+    dob_l_t: float = option(_SAFETY.dob_l_t, help="declared Lipschitz constant of d in time (for γ)")
+    dob_theta: float = option(_SAFETY.dob_theta, help="declared bound on ‖d‖ (for γ)")
+    gamma_cap: float = option(_SAFETY.gamma_cap, help="γ used before the observer has converged")
     exit_tol: float = option(1e-3, help="an exit is a barrier value below −exit_tol (m)")
 
     def __post_init__(self) -> None:

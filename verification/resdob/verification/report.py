@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+from resdob.core import json_dumps, to_jsonable
 
 
 @dataclass(frozen=True)
@@ -38,18 +39,6 @@ class CheckRecord:
     details: dict[str, Any] = field(default_factory=dict)
 
 
-def _clean(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None if math.isnan(obj) else ("inf" if obj > 0 else "-inf")
-    if hasattr(obj, "item") and callable(obj.item):
-        return _clean(obj.item())
-    return obj
-
-
 @dataclass
 class Report:
     """Collects :class:`CheckRecord` s and writes them."""
@@ -69,7 +58,7 @@ class Report:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
-        return _clean(
+        return to_jsonable(
             {
                 "title": self.title,
                 "passed": self.passed,
@@ -114,7 +103,7 @@ class Report:
         """Write ``report.json`` and ``report.md`` into ``directory``; returns both paths."""
         directory.mkdir(parents=True, exist_ok=True)
         pj, pm = directory / "report.json", directory / "report.md"
-        pj.write_text(json.dumps(self.to_dict(), indent=1, sort_keys=False))
+        pj.write_text(json_dumps(self.to_dict(), indent=1, sort_keys=False))
         pm.write_text(self.to_markdown())
         return pj, pm
 

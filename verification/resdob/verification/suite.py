@@ -10,8 +10,8 @@
 * :func:`invariance_checks` — the falsifier: no exit with the certified robust
   filter, an exit once the robust term is removed under wind.
 
-Settings come in through :class:`VerifySettings` (the CLI fills it from the
-app's ``SafetySettings``, which this package may not import).
+Settings come in through :class:`VerifySettings`, whose defaults are the shared
+:class:`resdob.methods.SafetyOptions` (the CLI fills it from the ``--safety-*`` options).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 
 from resdob.core import AnyArray, ControlBounds, InvalidInputError, as_state, option
+from resdob.methods import SafetyOptions
 from resdob.verification.disturbance_class import PAPER_WIND as PAPER_WIND_MAGNITUDE
 from resdob.verification.dob_reachability import (
     DisturbanceClass,
@@ -49,17 +50,20 @@ from resdob.verification.sos import CbfScenario, SosConfig, certify
 ROBOTS = ("point", "car", "f110")
 
 
+_SAFETY = SafetyOptions()
+
+
 @dataclass(frozen=True)
 class VerifySettings:
-    """What the checks verify (defaults mirror ``resdob.app.methods.SafetySettings``)."""
+    """What the checks verify (defaults: the shared :class:`resdob.methods.SafetyOptions`)."""
 
-    alphas: tuple[float, ...] = option((3.0, 3.0), help="HOCBF class-K gains α₁, α₂ (1/s)")
-    dob_a: float = option(1.0, help="observer gain a (1/s)")
-    dob_period_steps: int = option(1, help="observer period T in control steps")
-    dob_channels: tuple[int, ...] = option((0, 1, 2, 3), help="state rows the observer estimates")
-    dob_l_t: float = option(2.0, help="declared Lipschitz constant of d in time (η when l_d = 0)")
-    dob_theta: float = option(5.0, help="declared bound θ on ‖d‖")
-    gamma_cap: float = option(0.5, help="γ used before the observer converges")
+    alphas: tuple[float, ...] = option(_SAFETY.alphas, help="HOCBF class-K gains α₁, α₂ (1/s)")
+    dob_a: float = option(_SAFETY.dob_a, help="observer gain a (1/s)")
+    dob_period_steps: int = option(_SAFETY.dob_period_steps, help="observer period T in control steps")
+    dob_channels: tuple[int, ...] = option(_SAFETY.dob_channels, help="state rows the observer estimates")
+    dob_l_t: float = option(_SAFETY.dob_l_t, help="declared Lipschitz constant of d in time (η when l_d = 0)")
+    dob_theta: float = option(_SAFETY.dob_theta, help="declared bound θ on ‖d‖")
+    gamma_cap: float = option(_SAFETY.gamma_cap, help="γ used before the observer converges")
     examples: int = option(40, help="falsification cases per robot and filter mode")
     steps: int = option(100, help="control steps per falsification case")
     seed: int = option(0, help="seed of the falsification search")
