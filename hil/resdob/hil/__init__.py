@@ -31,6 +31,7 @@ from resdob.hil.task import CommuteConfig, CommutePolicy, CommuteTask, TripRecor
 from resdob.hil.transport import (
     CanBusTransport,
     McapReplayTransport,
+    RecordedFramesTransport,
     Transport,
     TransportError,
     TransportStats,
@@ -63,6 +64,7 @@ __all__ = [
     "OnCarAgent",
     "PolicyConfig",
     "PolicyIO",
+    "RecordedFramesTransport",
     "ResidualTrainer",
     "StepOutcome",
     "Transport",

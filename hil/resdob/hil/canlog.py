@@ -10,9 +10,8 @@ does) takes them for 11-bit frames.
 * :func:`export_can` writes the raw frames of an MCAP run log to one of the formats.
 * :func:`decode_can_log` decodes a CAN log with the project DBC (generated for the
   controller id) or any DBC file, looking each frame up with its own id format.
-* :class:`CanLogReplayTransport` and :func:`replay_can_log` drive a fresh harness
-  with the car's frames from a CAN log in lock step, recording an MCAP log that
-  ``resdob hil replay --check`` verifies.
+* :func:`replay_can_log` drives a fresh harness with the car's frames from a CAN log
+  in lock step, recording an MCAP log that ``resdob hil replay --check`` verifies.
 """
 
 from __future__ import annotations
@@ -27,10 +26,10 @@ import can
 import cantools.database
 from can.io.blf import BLFParseError
 
-from resdob.core import Clock, InvalidInputError, ManualClock, ResdobError, TimeNs
+from resdob.core import InvalidInputError, ManualClock, ResdobError
 from resdob.firmware_bridge import CAR_TX, ESTOP_SOURCES, VESC_MESSAGES, CanFrame, Codec, FrameRejected
 from resdob.hil.log import read_log
-from resdob.hil.transport import Transport
+from resdob.hil.transport import RecordedFramesTransport
 
 FORMATS: Final = {"log": ".log", "asc": ".asc", "blf": ".blf"}
 """``--format`` name → file suffix (candump ``-l`` log, Vector ASC, Vector BLF)."""
@@ -242,55 +241,6 @@ def car_frames(frames: list[LoggedFrame], controller_id: int) -> list[CanFrame]:
     return out
 
 
-class CanLogReplayTransport(Transport):
-    """Feeds the car's frames from a CAN log to a harness, each once the clock reaches its time.
-
-    Sent frames go nowhere and are kept in :attr:`sent`.
-
-    Args:
-        frames: Frames to deliver, ``t_ns`` from the log's start (see :func:`car_frames`).
-        clock: The harness clock; a frame is released once ``clock.now_ns()`` reaches its ``t_ns``.
-        label: Name shown for the transport.
-    """
-
-    stamps_rx = False
-
-    def __init__(self, frames: list[CanFrame], clock: Clock, label: str = "canlog") -> None:
-        super().__init__(clock)
-        self._frames = sorted(frames, key=lambda f: f.t_ns)
-        self._next = 0
-        self._label = label
-        self.sent: list[CanFrame] = []
-
-    @property
-    def name(self) -> str:
-        return f"canlog:{self._label}"
-
-    @property
-    def is_virtual(self) -> bool:
-        # a replay: frames come from a file and sent ones go to a list, never onto a bus
-        return True
-
-    @property
-    def remaining(self) -> int:
-        """Frames not delivered yet."""
-        return len(self._frames) - self._next
-
-    @property
-    def end_ns(self) -> TimeNs:
-        """Time of the last frame (0 when there are none)."""
-        return self._frames[-1].t_ns if self._frames else 0
-
-    def _send(self, frame: CanFrame) -> None:
-        self.sent.append(frame)
-
-    def _recv(self, timeout_s: float) -> CanFrame | None:
-        if self._next >= len(self._frames) or self._frames[self._next].t_ns > self.clock.now_ns():
-            return None
-        self._next += 1
-        return self._frames[self._next - 1]
-
-
 def replay_can_log(path: str | Path, spec: Any, record: str | Path) -> dict[str, Any]:
     """Drive the harness with the car's frames of a CAN log in lock step and record an MCAP log.
 
@@ -323,7 +273,7 @@ def replay_can_log(path: str | Path, spec: Any, record: str | Path) -> dict[str,
     if not any(f.is_extended_id and f.arbitration_id in vesc_ids for f in frames):
         raise InvalidInputError(f"{p}: no VESC telemetry from controller id {cid} (wrong --controller-id?)")
     clock = ManualClock(0)
-    transport = CanLogReplayTransport(frames, clock, p.name)
+    transport = RecordedFramesTransport(frames, clock, f"canlog:{p.name}")
     task = CommuteTask()
     period = spec.harness.period_ns
     method = build_method(spec.method, period, task)

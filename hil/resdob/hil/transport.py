@@ -353,40 +353,33 @@ class CanBusTransport(Transport):
         self.bus.shutdown()
 
 
-@register_transport("mcap")
-class McapReplayTransport(Transport):
-    """Replays the frames a recorded run *received*, in log order.
+class RecordedFramesTransport(Transport):
+    """Delivers recorded frames in time order; sent frames go nowhere and are kept in :attr:`sent`.
 
     With a clock, a frame is released only once ``clock.now_ns()`` has reached
-    its logged time (so a replayed harness sees the same timing); without one,
-    frames come out as fast as they are asked for. Sent frames go nowhere and
-    are kept in :attr:`sent`.
+    its ``t_ns`` (so a harness fed from it sees the recorded timing); without
+    one, frames come out as fast as they are asked for. No bus is involved, so
+    it is virtual.
 
     Args:
-        path: The MCAP log.
-        clock: When given, gates frames by their logged receive time.
-        strict: Raise on a truncated log instead of replaying what could be read.
+        frames: The frames, ``t_ns`` on the consuming clock.
+        clock: When given, gates frames by their time.
+        name: Name shown for the transport.
     """
 
     stamps_rx: ClassVar[bool] = False
 
-    def __init__(self, path: str | Path, clock: Clock | None = None, strict: bool = True) -> None:
+    def __init__(self, frames: list[CanFrame], clock: Clock | None = None, name: str = "recorded") -> None:
         super().__init__(clock)
-        from resdob.hil.log import read_log
-
-        self.path = Path(path)
         self._gate = clock is not None
-        self.log = read_log(self.path, strict=strict)
-        try:
-            self._frames = [CanFrame.from_json(m.data) for m in self.log.messages("/can/rx")]
-        except (KeyError, TypeError, ValueError, InvalidInputError) as err:
-            raise ResdobError(f"{self.path}: a /can/rx record is not a CAN frame ({err})") from err
+        self._frames = sorted(frames, key=lambda f: f.t_ns)
         self._next = 0
+        self._name = name
         self.sent: list[CanFrame] = []
 
     @property
     def name(self) -> str:
-        return f"mcap:{self.path.name}"
+        return self._name
 
     @property
     def is_virtual(self) -> bool:
@@ -394,8 +387,13 @@ class McapReplayTransport(Transport):
 
     @property
     def remaining(self) -> int:
-        """Frames not replayed yet."""
+        """Frames not delivered yet."""
         return len(self._frames) - self._next
+
+    @property
+    def end_ns(self) -> TimeNs:
+        """Time of the last frame (0 when there are none)."""
+        return self._frames[-1].t_ns if self._frames else 0
 
     def _send(self, frame: CanFrame) -> None:
         self.sent.append(frame)
@@ -408,3 +406,25 @@ class McapReplayTransport(Transport):
             return None
         self._next += 1
         return frame
+
+
+@register_transport("mcap")
+class McapReplayTransport(RecordedFramesTransport):
+    """Replays the frames a recorded run *received*, in log order (see :class:`RecordedFramesTransport`).
+
+    Args:
+        path: The MCAP log.
+        clock: When given, gates frames by their logged receive time.
+        strict: Raise on a truncated log instead of replaying what could be read.
+    """
+
+    def __init__(self, path: str | Path, clock: Clock | None = None, strict: bool = True) -> None:
+        from resdob.hil.log import read_log
+
+        self.path = Path(path)
+        self.log = read_log(self.path, strict=strict)
+        try:
+            frames = [CanFrame.from_json(m.data) for m in self.log.messages("/can/rx")]
+        except (KeyError, TypeError, ValueError, InvalidInputError) as err:
+            raise ResdobError(f"{self.path}: a /can/rx record is not a CAN frame ({err})") from err
+        super().__init__(frames, clock, f"mcap:{self.path.name}")
