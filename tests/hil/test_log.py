@@ -157,6 +157,7 @@ def test_recording_replaces_the_target_only_when_kept(tmp_path) -> None:
     with McapRecorder(path, {"method": "y"}) as rec:
         rec.write("/hil/state", 0, {"step": 0, "x": [2.0], "names": []})
     assert read_log(path).meta("method") == "y" and list(tmp_path.iterdir()) == [path]
+    assert path.stat().st_mode & 0o777 == 0o644  # not mkstemp's owner-only mode
 
 
 @pytest.mark.parametrize("target", ["dir", "/proc/resdob-test.mcap", "/proc/self/no/such/dir/x.mcap"])

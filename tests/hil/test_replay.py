@@ -158,7 +158,7 @@ def test_harness_fed_from_the_mcap_transport_sends_the_same_frames(name: str) ->
     method = build_method(method_config_from_dict(log.meta("method_config"), hcfg.period_ns), hcfg.period_ns, task)
     harness = Harness(tr, method, clock, hcfg, task=task)
     for m in log.messages("/hil/timing"):
-        clock.set(m.log_time_ns)
+        clock.set(int(m.data["t_ns"]))  # the harness clock (log times are on the wall clock)
         harness.step()
     logged = [CanFrame.from_json(m.data) for m in log.messages("/can/tx")]
     # the recorded run also sent its shutdown frames after the last period

@@ -273,7 +273,7 @@ def replay_can_log(path: str | Path, spec: Any, record: str | Path) -> dict[str,
     if not any(f.is_extended_id and f.arbitration_id in vesc_ids for f in frames):
         raise InvalidInputError(f"{p}: no VESC telemetry from controller id {cid} (wrong --controller-id?)")
     clock = ManualClock(0)
-    transport = RecordedFramesTransport(frames, clock, f"canlog:{p.name}")
+    transport = RecordedFramesTransport(sorted(frames, key=lambda f: f.t_ns), clock, f"canlog:{p.name}")
     task = CommuteTask()
     period = spec.harness.period_ns
     method = build_method(spec.method, period, task)

@@ -194,6 +194,8 @@ class McapRecorder:
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f"{self.path.name}.", suffix=".partial")
+            # mkstemp makes the file owner-only; a finished log is an ordinary readable file
+            os.fchmod(fd, 0o644)
         except OSError as err:
             raise ResdobError(f"cannot record to {self.path}: {err.strerror or err}") from err
         self.partial_path = Path(tmp)

@@ -354,7 +354,7 @@ class CanBusTransport(Transport):
 
 
 class RecordedFramesTransport(Transport):
-    """Delivers recorded frames in time order; sent frames go nowhere and are kept in :attr:`sent`.
+    """Delivers recorded frames in the order given; sent frames go nowhere and are kept in :attr:`sent`.
 
     With a clock, a frame is released only once ``clock.now_ns()`` has reached
     its ``t_ns`` (so a harness fed from it sees the recorded timing); without
@@ -372,7 +372,7 @@ class RecordedFramesTransport(Transport):
     def __init__(self, frames: list[CanFrame], clock: Clock | None = None, name: str = "recorded") -> None:
         super().__init__(clock)
         self._gate = clock is not None
-        self._frames = sorted(frames, key=lambda f: f.t_ns)
+        self._frames = list(frames)
         self._next = 0
         self._name = name
         self.sent: list[CanFrame] = []
@@ -392,8 +392,8 @@ class RecordedFramesTransport(Transport):
 
     @property
     def end_ns(self) -> TimeNs:
-        """Time of the last frame (0 when there are none)."""
-        return self._frames[-1].t_ns if self._frames else 0
+        """Time of the latest frame (0 when there are none)."""
+        return max((f.t_ns for f in self._frames), default=0)
 
     def _send(self, frame: CanFrame) -> None:
         self.sent.append(frame)
