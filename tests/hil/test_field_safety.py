@@ -89,6 +89,28 @@ def test_reordered_telemetry_never_overwrites_a_newer_frame() -> None:
     assert h.stats.rejected["out_of_order"] == 2 and "rejected:out_of_order" in out.events
 
 
+def test_telemetry_from_before_the_first_period_is_waited_out_not_driven_on_nor_an_estop() -> None:
+    """A start-up pause (imports, a full garbage collection) leaves only old frames for the first
+    step: the harness waits for fresh telemetry instead of latching a stale e-stop or driving."""
+    clock, bus, h = _scripted_harness(TimedScriptedBus)
+    _telemetry(bus, 0, 0)  # the car was up while the host started
+    start = 300_000_000  # the loop's first period, 300 ms later (> the 100 ms stale timeout)
+    clock.set(start)
+    out = h.step()
+    assert out.mode == "waiting" and out.x is None and not h.estopped
+    clock.set(start + PERIOD)
+    _telemetry(bus, start + PERIOD, 1)
+    assert h.step().mode == "driving"
+    # and with no fresh telemetry at all, the stale timeout from the start still e-stops
+    clock, bus, h = _scripted_harness(TimedScriptedBus)
+    _telemetry(bus, 0, 0)
+    modes = []
+    for k in range(15):
+        clock.set(start + k * PERIOD)
+        modes.append(h.step().mode)
+    assert modes[0] == "waiting" and modes[-1] == "estop" and h.stats.estop_reason == "stale_telemetry"
+
+
 def test_an_infeasible_step_brakes_and_is_reported(rig_factory) -> None:
     rig = rig_factory()
     rig.flt.infeasible_at = {50, 51}

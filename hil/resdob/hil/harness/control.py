@@ -340,6 +340,11 @@ class Harness:
             self._deadline_trip = None
         self._ingest(t, events)
         age = self.telemetry.age_ns(t)
+        if age is not None and t - age < self._start:
+            # telemetry from before the loop's first period (the car was up while the host started:
+            # a start-up pause must not latch an e-stop): wait for fresh telemetry, as if none had
+            # come, within the same stale timeout from the start; never drive on it
+            age = None
         stale = (age is None and t - self._start > self._stale) or (age is not None and age > self._stale)
         if stale and not self._estop:
             self._trip(t, "stale_telemetry", f"telemetry age {'never' if age is None else age / 1e6:.4}", events)
