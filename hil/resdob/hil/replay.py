@@ -192,12 +192,17 @@ def _frame(m: LogMessage, path: Path) -> CanFrame:
         raise LogFormatError(f"{path}: {m.topic} at log time {m.log_time_ns} ns: not a CAN frame ({err})") from err
 
 
-def _config(log: LogData, key: str, cls: type[Any]) -> Any:
+def _meta_dict(log: LogData, key: str) -> dict[str, Any]:
     raw = log.meta(key)
     if not isinstance(raw, dict):
         raise LogFormatError(
             f"{log.path}: no resdob {key} in the log metadata (got {type(raw).__name__}); not a resdob HIL log?"
         )
+    return raw
+
+
+def _config(log: LogData, key: str, cls: type[Any]) -> Any:
+    raw = _meta_dict(log, key)
     try:
         return config_from_dict(cls, raw)
     except (ResdobError, TypeError, ValueError, KeyError, OverflowError) as err:
@@ -271,12 +276,7 @@ def replay_log(path: str | Path | LogData, *, tolerance: float = 1e-6, max_failu
     if not (isinstance(tolerance, int | float) and math.isfinite(tolerance) and tolerance >= 0):
         raise ResdobError(f"replay: tolerance must be a finite number ≥ 0, got {tolerance!r}")
     hcfg = _config(log, "harness_config", HarnessConfig)
-    raw_method = log.meta("method_config")
-    if not isinstance(raw_method, dict):
-        raise LogFormatError(
-            f"{log.path}: no resdob method_config in the log metadata (got {type(raw_method).__name__}); "
-            "not a resdob HIL log?"
-        )
+    raw_method = _meta_dict(log, "method_config")
     if not log.messages("/hil/timing"):
         raise LogFormatError(f"{log.path}: no control steps (no /hil/timing records): an empty or cut log")
     try:
