@@ -49,6 +49,7 @@ from resdob.core.types import (
     ns_to_seconds,
     seconds_to_ns,
 )
+from resdob.core.vecenv import SpecArrays, VecEnv, VecEnvMeta, VecReset, VecStepResult
 
 __all__ = [
     "METHOD_NAMES",
@@ -82,8 +83,13 @@ __all__ = [
     "SafetyFilter",
     "SafetySpec",
     "SafetyStep",
+    "SpecArrays",
     "TimeNs",
     "TransitionBatch",
+    "VecEnv",
+    "VecEnvMeta",
+    "VecReset",
+    "VecStepResult",
     "ZeroResidual",
     "add_config_arguments",
     "as_state",
