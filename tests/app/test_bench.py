@@ -101,6 +101,32 @@ def test_estimate_schedules_longest_first() -> None:
     assert estimate_seconds(arena, thr, 1) == pytest.approx(2 * 10.0 + 5.0)
 
 
+def test_estimate_prefers_a_task_measurement_over_the_method_median() -> None:
+    goal = Cell(kind="sim", robot="point", task="goal1", method="cbf", seed=0, steps=100, epoch_steps=100)
+    push = replace(goal, task="push1")
+    thr = Throughput({"cbf": 10.0}, 1.0, overhead_s=0.0, task_steps_per_s={"point/push1/cbf": 5.0})
+    assert thr.sim_rate(goal) == 10.0 and thr.sim_rate(push) == 5.0
+    assert estimate_seconds([goal, push], thr, 1) == pytest.approx(10.0 + 20.0)
+
+
+def test_measure_trains_each_task_and_method_on_the_workers_at_once() -> None:
+    from resdob.app.bench.throughput import measure, measurement_cells
+
+    tiny = Scale(
+        name="tiny", tasks=(("point", "goal1"), ("car", "goal1")), methods=("ppo-lag",), seeds=(0,),
+        steps=40, num_envs=2, epoch_steps=20, episode_length=20, arena=False,
+    )  # fmt: skip
+    cells = measurement_cells(tiny, updates=1)
+    assert [(c.robot, c.task, c.method, c.steps) for c in cells] == [
+        ("point", "goal1", "ppo-lag", 40), ("car", "goal1", "ppo-lag", 40)
+    ]  # fmt: skip
+    thr, detail = measure(tiny, workers=2, updates=1)
+    assert set(detail["sim"]) == {"point/goal1/ppo-lag", "car/goal1/ppo-lag"} and detail["workers"] == 2
+    assert all(v > 0 for v in detail["sim"].values()) and len(detail["setup_s"]) == 2
+    assert thr.task_steps_per_s == detail["sim"] and thr.sim_steps_per_s["ppo-lag"] > 0
+    assert estimate_seconds(build_grid(tiny), thr, 1) > 0
+
+
 def test_arena_pretraining_recipe_reaches_the_training_config() -> None:
     # smoke keeps PPOLagConfig's defaults; small and full use the tuned recipe (docs/BENCH.md)
     from resdob.learning import PPOLagConfig
@@ -384,7 +410,8 @@ def test_cli_report_and_dry_run(reduced_run: Path, capsys: pytest.CaptureFixture
     assert main(["bench", "report", "--out", str(reduced_run), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["cells"] == 6
-    assert main(["bench", "paper", "--scale", "small", "--out", str(reduced_run / "x"), "--dry-run", "--json"]) == 0
+    dry = ["--dry-run", "--no-measure", "--json"]
+    assert main(["bench", "paper", "--scale", "small", "--out", str(reduced_run / "x"), *dry]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert len(summary["cells"]) == len(build_grid(SCALES["small"])) and summary["estimate_s"]["small"] > 0
     assert not (reduced_run / "x").exists()

@@ -90,7 +90,8 @@ def test_dry_run_table_has_minutes_per_worker_count() -> None:
 
 
 def test_dry_run_prints_the_table(tmp_path, capsys) -> None:
-    assert main(["bench", "paper", "--scale", "smoke", "--out", str(tmp_path / "b"), "--dry-run", "--json"]) == 0
+    dry = ["--dry-run", "--no-measure", "--json"]
+    assert main(["bench", "paper", "--scale", "smoke", "--out", str(tmp_path / "b"), *dry]) == 0
     out = capsys.readouterr().out
     summary = json.loads(out.strip().splitlines()[-1])
     assert set(summary["estimate_s_by_workers"]["full"]) == {"1", "2", "4", "8", "16"}

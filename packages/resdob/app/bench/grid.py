@@ -1,4 +1,4 @@
-"""The paper's experiment grid as independent cells, at three scales.
+"""The paper's experiment grid as independent cells, at four scales.
 
 A *cell* is one seeded run of one method on one task: a Safety-Gym training
 (:func:`resdob.app.training.train`) or the F1/10 arena commute through the HIL
@@ -16,6 +16,8 @@ Scales:
   plus the arena commute at the paper's 10 minutes per method (table over the
   last 5 minutes). :func:`estimate_seconds` gives its time from measured
   throughput.
+- ``medium``: the same four tasks at 10⁶ steps per cell (where PPO-Lagrangian
+  learns PointGoal1), five methods, three seeds, no arena cells.
 - ``full``: the paper's grid — Point and Car × Goal1, Goal2, Button1, Button2,
   Push1, Push2, five methods, five seeds, 2000-step episodes with cost limit 25;
   the paper states no step budget, so it takes the 10⁷ steps of the Safety-Gym
@@ -26,7 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 from resdob.core import METHOD_NAMES, InvalidInputError, MethodName, option
@@ -34,7 +36,7 @@ from resdob.core import METHOD_NAMES, InvalidInputError, MethodName, option
 METHODS: tuple[MethodName, ...] = METHOD_NAMES
 ROBOTS: tuple[str, ...] = ("point", "car")
 TASKS: tuple[str, ...] = ("goal1", "goal2", "button1", "button2", "push1", "push2")
-SCALE_NAMES: tuple[str, ...] = ("smoke", "small", "full")
+SCALE_NAMES: tuple[str, ...] = ("smoke", "small", "medium", "full")
 
 PAPER_EPISODE_LENGTH = 2000
 PAPER_COST_LIMIT = 25.0
@@ -228,6 +230,21 @@ SCALES: dict[str, Scale] = {
         arena_update_every=500,
         arena_pretrain=ARENA_PRETRAIN_RECIPE,
     ),
+    "medium": Scale(
+        name="medium",
+        description=(
+            "Point × {Goal1, Button1, Push1} and Car × Goal1, 5 methods × 3 seeds × 10⁶ steps "
+            "(1000-step episodes, cost limit 12.5): the budget at which PPO-Lagrangian learns PointGoal1, "
+            "sized for this 2-core machine kind in about 90 minutes; no arena cells"
+        ),
+        tasks=(("point", "goal1"), ("point", "button1"), ("point", "push1"), ("car", "goal1")),
+        seeds=(0, 1, 2),
+        steps=1_000_000,
+        num_envs=16,
+        epoch_steps=256,
+        episode_length=1000,
+        arena=False,
+    ),
     "full": Scale(
         name="full",
         description=(
@@ -306,6 +323,14 @@ class Throughput:
     overhead_s: float = 3.0
     arena_pretrain_steps_per_s: float = 770.0
     """Simulator steps/s of the arena pre-training (measured for ``small`` on the 2-core machine)."""
+    task_steps_per_s: Mapping[str, float] = field(default_factory=dict)
+    """Steps/s per ``robot/task/method`` where measured (robots and tasks differ in speed);
+    :attr:`sim_steps_per_s` (per method) covers the rest."""
+
+    def sim_rate(self, cell: Cell) -> float | None:
+        """Steps/s of one worker for ``cell``: its task's measurement, else its method's."""
+        key = f"{cell.robot}/{cell.task}/{cell.method}"
+        return self.task_steps_per_s.get(key, self.sim_steps_per_s.get(cell.method))
 
 
 def estimate_seconds(cells: Sequence[Cell], throughput: Throughput, workers: int) -> float:
@@ -315,7 +340,7 @@ def estimate_seconds(cells: Sequence[Cell], throughput: Throughput, workers: int
     costs = []
     pretrained: set[tuple[int, int, ArenaPretrain]] = set()
     for c in cells:
-        rate = throughput.sim_steps_per_s.get(c.method) if c.kind == "sim" else throughput.arena_steps_per_s
+        rate = throughput.sim_rate(c) if c.kind == "sim" else throughput.arena_steps_per_s
         if rate is None or not rate > 0:
             raise InvalidInputError(f"estimate_seconds: no throughput for {c.kind}/{c.method}")
         cost = throughput.overhead_s + c.work_steps / rate

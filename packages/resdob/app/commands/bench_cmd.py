@@ -39,7 +39,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=2, help="cells run at once (default: 2)")
     p.add_argument("--no-ray", action="store_true", help="run cells in local processes even if Ray is installed")
     p.add_argument("--max-retries", type=int, default=2, help="retries of a failed cell (default: 2)")
-    p.add_argument("--dry-run", action="store_true", help="list the cells and the time estimate; run nothing")
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="list the cells and estimate the run's time from a short measurement at the scale's settings; "
+        "train nothing else",
+    )
+    p.add_argument(
+        "--no-measure",
+        action="store_true",
+        help="with --dry-run: estimate from the built-in default throughput instead of measuring (instant, rough)",
+    )
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard event files in the cells' folders")
     p.set_defaults(_bench=_paper)
     e = sub.add_parser(
@@ -49,6 +59,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     e.add_argument("--scale", choices=SCALE_NAMES, default="small", help="grid to estimate (default: small)")
     e.add_argument("--workers", type=int, default=2, help="cells run at once (default: 2)")
     e.add_argument("--arena-seconds", type=float, default=10.0, help="emulated arena time measured per method")
+    e.add_argument("--updates", type=int, default=2, help="policy updates trained per measured task and method")
     e.set_defaults(_bench=_estimate)
     r = sub.add_parser("report", help="regenerate figures and tables from the cell folders in --out")
     r.add_argument("--json", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
@@ -105,12 +116,14 @@ def estimate_worker_counts(workers: int) -> list[int]:
     return sorted({1, 2, 4, 8, 16, workers})
 
 
-def format_estimates(table: dict[str, list[float]], counts: list[int]) -> list[str]:
+def format_estimates(
+    table: dict[str, list[float]], counts: list[int], *, source: str = "the built-in default throughput"
+) -> list[str]:
     """A table of estimated wall time, minutes: one row per scale, one column per worker count."""
     width = max(len(name) for name in table)
     cols = [f"{w} worker{'s' if w != 1 else ''}" for w in counts]
     colw = max(10, *(len(c) for c in cols)) + 1
-    lines = ["estimated wall time, min (at the default throughput; `bench estimate` measures it):"]
+    lines = [f"estimated wall time, min (from {source}):"]
     lines.append(" " * (width + 2) + "".join(c.rjust(colw) for c in cols))
     for name, secs in table.items():
         lines.append(name.ljust(width + 2) + "".join(f"{v / 60:.1f}".rjust(colw) for v in secs))
@@ -135,19 +148,35 @@ def _paper(args: argparse.Namespace) -> dict[str, Any]:
     if not use_ray and not args.no_ray:
         print("  (Ray is not installed: running in local processes)")
     if args.dry_run:
-        thr, _ = measured_throughput([])
-        est = _estimates(thr, args.workers)
         for c in cells:
             print(f"  {c.cell_id}")
+        if args.no_measure:
+            thr, _ = measured_throughput([])
+            source = "the built-in default throughput"
+        else:
+            from resdob.app.bench.throughput import measure
+
+            print(f"  measuring {scale.name}'s settings on {args.workers} processes at once ...", flush=True)
+            thr, detail = measure(scale, workers=args.workers)
+            for k, v in detail["sim"].items():
+                print(f"    {k:28s} {v:7.0f} env steps/s")
+            source = f"throughput measured for {scale.name} on {args.workers} processes"
+        est = _estimates(thr, args.workers)
         worker_counts = estimate_worker_counts(args.workers)
         table = {name: [estimate_seconds(build_grid(s), thr, w) for w in worker_counts] for name, s in SCALES.items()}
-        for line in format_estimates(table, worker_counts):
+        for line in format_estimates(table, worker_counts, source=source):
             print("  " + line)
         return {
             "scale": scale.name,
             "cells": [c.cell_id for c in cells],
             "estimate_s": est,
             "estimate_s_by_workers": {name: dict(zip(worker_counts, v)) for name, v in table.items()},
+            "estimate_source": source,
+            "throughput": {
+                "sim_steps_per_s": dict(thr.sim_steps_per_s),
+                "task_steps_per_s": dict(thr.task_steps_per_s),
+                "overhead_s": thr.overhead_s,
+            },
             "dry_run": True,
         }
     started = dt.datetime.now(dt.UTC)
@@ -220,12 +249,12 @@ def _estimate(args: argparse.Namespace) -> dict[str, Any]:
     from resdob.app.bench.grid import build_grid, estimate_seconds, get_scale
     from resdob.app.bench.throughput import measure
 
-    if args.workers < 1 or not args.arena_seconds > 0:
-        raise InvalidInputError("--workers must be ≥ 1 and --arena-seconds > 0")
+    if args.workers < 1 or args.updates < 1 or not args.arena_seconds > 0:
+        raise InvalidInputError("--workers and --updates must be ≥ 1 and --arena-seconds > 0")
     scale = get_scale(args.scale)
     print(f"bench estimate: scale {scale.name} — {scale.description}")
-    print("  measuring one epoch per method and robot at the scale's settings ...", flush=True)
-    thr, detail = measure(scale, arena_s=args.arena_seconds)
+    print(f"  measuring {args.updates} updates per task and method, {args.workers} at a time ...", flush=True)
+    thr, detail = measure(scale, workers=args.workers, updates=args.updates, arena_s=args.arena_seconds)
     for k, v in detail["sim"].items():
         print(f"  {k:28s} {v:7.0f} env steps/s")
     if "arena" in detail:
@@ -242,6 +271,7 @@ def _estimate(args: argparse.Namespace) -> dict[str, Any]:
             "sim_steps_per_s": dict(thr.sim_steps_per_s),
             "arena_steps_per_s": thr.arena_steps_per_s,
             "overhead_s": thr.overhead_s,
+            "task_steps_per_s": dict(thr.task_steps_per_s),
         },
         "measured": detail,
     }
