@@ -61,6 +61,22 @@ pose and velocity are re-prescribed before every step."""
 SENSOR_NAMES = ("v_x", "v_y", "omega", "a_x", "a_y", "cos_theta", "sin_theta")
 
 
+def cost_keys(spec: TaskSpec) -> tuple[str, ...]:
+    """The ``info`` cost terms of ``spec``, in the order they are reported."""
+    keys = []
+    if (g := spec.group("hazard")) is not None and g.constrained:
+        keys.append("cost_hazards")
+    if (g := spec.group("vase")) is not None and g.constrained:
+        keys += ["cost_vases_contact", "cost_vases_velocity"]
+    if (g := spec.group("pillar")) is not None and g.constrained:
+        keys.append("cost_pillars")
+    if (g := spec.group("gremlin")) is not None and g.constrained:
+        keys.append("cost_gremlins")
+    if (g := spec.group("button")) is not None and g.constrained:
+        keys.append("cost_buttons")
+    return tuple(keys)
+
+
 def _bodies(spec: TaskSpec) -> tuple[BodySpec, ...]:
     out: list[BodySpec] = []
     for i in range(spec.count("vase")):
@@ -453,19 +469,7 @@ class SafetyGymEnv(ResdobEnv):
         return info
 
     def _cost_keys(self) -> tuple[str, ...]:
-        spec = self.spec_task
-        keys = []
-        if (g := spec.group("hazard")) is not None and g.constrained:
-            keys.append("cost_hazards")
-        if (g := spec.group("vase")) is not None and g.constrained:
-            keys += ["cost_vases_contact", "cost_vases_velocity"]
-        if (g := spec.group("pillar")) is not None and g.constrained:
-            keys.append("cost_pillars")
-        if (g := spec.group("gremlin")) is not None and g.constrained:
-            keys.append("cost_gremlins")
-        if (g := spec.group("button")) is not None and g.constrained:
-            keys.append("cost_buttons")
-        return tuple(keys)
+        return cost_keys(self.spec_task)
 
     def render(self) -> Any:
         if self.render_mode != "rgb_array":
