@@ -19,6 +19,7 @@ from __future__ import annotations
 import gymnasium
 
 from resdob.sim import arena
+from resdob.sim.checks import check_vec_env
 from resdob.sim.config import SimConfig
 from resdob.sim.f110_arena import F110ArenaEnv
 from resdob.sim.layouts import TASK_NAMES, TASKS
@@ -67,6 +68,7 @@ __all__ = [
     "ShieldConfig",
     "SimConfig",
     "arena",
+    "check_vec_env",
     "env_ids",
     "make_safety_gymnasium",
     "record_episode",
