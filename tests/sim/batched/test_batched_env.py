@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from resdob.core import InvalidInputError, VecEnv
-from resdob.sim.batched import PAD_CIRCLE_CENTER, BatchedSafetyGymEnv, make_vec_env
 from resdob.sim import check_vec_env
+from resdob.sim.batched import PAD_CIRCLE_CENTER, BatchedSafetyGymEnv, make_vec_env
 from resdob.sim.config import SimConfig
 from resdob.sim.layouts import TASK_NAMES
 
