@@ -1,8 +1,8 @@
 """The batched MuJoCo backend against the Drake envs: env steps/s side by side, and their ratio.
 
 Same task, random actions, ``N`` rows: ``resdob.sim.batched`` steps all rows
-in one call; the Drake reference steps ``N`` ``SafetyGymEnv``s one after the
-other (what an in-process pool does). Repeats alternate between the two, so a
+in one call; the Drake reference steps ``N`` ``SafetyGymEnv``s (or
+``F110ArenaEnv``s) one after the other (what an in-process pool does). Repeats alternate between the two, so a
 change in the host's load moves both, and the ratio is taken per repeat pair.
 """
 
@@ -16,8 +16,8 @@ import numpy as np
 from resdob.app.perf import Measurement
 
 DESCRIPTION = (
-    "resdob.sim.batched (MuJoCo, N rows per call) vs N Drake SafetyGymEnvs: env steps/s with random "
-    "actions and the batched/Drake ratio, N = 1, 8, 32 (PointGoal1; full run adds CarGoal1, PointPush2, PointButton1)"
+    "resdob.sim.batched (MuJoCo, N rows per call) vs N Drake envs: env steps/s with random actions and the "
+    "batched/Drake ratio, N = 1, 8, 32 (PointGoal1; full run adds CarGoal1, PointPush2, PointButton1, F110Arena)"
 )
 SUITE = "sim_batched"
 
@@ -37,6 +37,7 @@ def _timed(fn: Callable[[], int]) -> float:
 def run(quick: bool) -> list[Measurement]:
     """Alternate batched and Drake repeats per task and ``N``; report both rates and the ratio."""
     from resdob.sim.batched import make_vec_env
+    from resdob.sim.f110_arena import F110ArenaEnv
     from resdob.sim.safety_gym import SafetyGymEnv
 
     tasks = (
@@ -51,7 +52,7 @@ def run(quick: bool) -> list[Measurement]:
         for n in SIZES:
             batched = make_vec_env(robot, task, n)
             batched.reset(list(range(n)))
-            drake = [SafetyGymEnv(robot, task) for _ in range(n)]
+            drake = [F110ArenaEnv() if robot == "f110" else SafetyGymEnv(robot, task) for _ in range(n)]
             for i, env in enumerate(drake):
                 env.reset(seed=i)
             bounds = batched.meta.nominal_model.control_bounds

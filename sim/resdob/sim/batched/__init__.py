@@ -8,17 +8,25 @@ docs/SIM.md §9 describes the model and how the two backends compare.
 
 from __future__ import annotations
 
-from resdob.core import VecEnv
-from resdob.sim.batched.env import PAD_CIRCLE_CENTER, BatchedSafetyGymEnv
+from resdob.core import InvalidInputError, VecEnv
+from resdob.sim.batched.arena import BatchedF110Arena
+from resdob.sim.batched.env import PAD_CIRCLE_CENTER, BatchedRobotEnv, BatchedSafetyGymEnv
 from resdob.sim.config import SimConfig
 
-__all__ = ["PAD_CIRCLE_CENTER", "BatchedSafetyGymEnv", "make_vec_env"]
+__all__ = ["PAD_CIRCLE_CENTER", "BatchedF110Arena", "BatchedRobotEnv", "BatchedSafetyGymEnv", "make_vec_env"]
 
 
 def make_vec_env(robot: str, task: str, num_envs: int, config: SimConfig | None = None) -> VecEnv:
-    """``num_envs`` rows of ``robot`` on Safety-Gym ``task`` ("Goal1" ... "Push2"), on MuJoCo.
+    """``num_envs`` rows of ``robot`` on ``task``, on MuJoCo.
+
+    ``task`` is a Safety-Gym task ("Goal1" ... "Push2", robot "point" or "car")
+    or "Arena" (robot "f110": the F1/10 commute arena).
 
     Raises:
         InvalidInputError: Unknown robot or task, ``num_envs < 1``, or a config that is not a ``SimConfig``.
     """
+    if robot == "f110" or task == "Arena":
+        if (robot, task) != ("f110", "Arena"):
+            raise InvalidInputError(f"make_vec_env: the f110 robot drives only in task 'Arena', got {robot!r}/{task!r}")
+        return BatchedF110Arena(num_envs, config)
     return BatchedSafetyGymEnv(robot, task, num_envs, config)

@@ -40,7 +40,7 @@ from resdob.core import (
 )
 from resdob.dynamics.disturbances import ModelError
 from resdob.dynamics.forces import ARRAY_OPS
-from resdob.sim.batched.model import arena_xml, task_bodies
+from resdob.sim.batched.model import ArenaBody, arena_xml, task_bodies
 from resdob.sim.config import SimConfig
 from resdob.sim.layouts import GREMLIN_TRAVEL, TASKS, Layout, TaskSpec, resample_goal, sample_layout
 from resdob.sim.robots import initial_actuator, make_robot
@@ -54,6 +54,7 @@ from resdob.sim.safety_gym import (
     VASE_VELOCITY_THRESHOLD,
     cost_keys,
 )
+from resdob.sim.world import WallSpec
 
 PAD_CIRCLE_CENTER = (1.0e3, 1.0e3)
 """Where a Button row puts the keep-out it does not have (the just-pressed button, while its
@@ -64,6 +65,21 @@ BLOWUP_LIMIT = 1.0e6
 """Largest |q| or |v| (m, rad, m/s, rad/s) a row may reach before it counts as diverged."""
 
 _BODY_KINDS = ("vase", "box", "pillar", "gremlin")
+
+
+def check_seeds(seeds: Sequence[int | None], n: int) -> list[int | None]:
+    """``seeds`` as a list of ``n`` non-negative ints or ``None``s.
+
+    Raises:
+        InvalidInputError: Wrong count or a seed that is not a non-negative int.
+    """
+    out = list(seeds)
+    if len(out) != n:
+        raise InvalidInputError(f"batched env: reset needs {n} seeds, got {len(out)}")
+    for s in out:
+        if s is not None and (not isinstance(s, (int, np.integer)) or isinstance(s, bool) or s < 0):
+            raise InvalidInputError(f"batched env: seeds must be non-negative ints or None, got {s!r}")
+    return out
 
 
 def _wrap(a: FloatArray) -> FloatArray:
@@ -95,38 +111,32 @@ def _lidar(p: FloatArray, yaw: FloatArray, rings: Sequence[FloatArray], bins: in
     return out.reshape(n, nr * bins)
 
 
-class BatchedSafetyGymEnv:
-    """``num_envs`` rows of one Safety-Gym task for the Point or Car robot, on MuJoCo.
+class BatchedRobotEnv:
+    """What every batched env shares: ``N`` rows of one robot in one MuJoCo model, and its physics step.
 
-    Args:
-        robot: "point" or "car".
-        task: "Goal1", "Goal2", "Button1", "Button2", "Push1" or "Push2".
-        num_envs: Rows ``N``.
-        config: The Drake env's :class:`~resdob.sim.SimConfig` (episode length,
-            disturbances, physics step, lidar).
+    Subclasses place the objects, and compute reward, cost, observations and
+    safety sets; this class drives every row's robot through the force law and
+    the wind, steps MuJoCo, and reports the true state and lumped disturbance.
 
     Attributes:
-        obs_layout: Names and sizes of the observation blocks (the Drake env's).
-        cost_terms: Last step's cost per term (``"cost_hazards"``, ...), each ``(N,)``.
-        goal_met: Last step's goal events, ``(N,)`` bool.
         physics_failures: Per row, how many control steps ended in non-finite physics.
     """
 
-    def __init__(self, robot: str, task: str, num_envs: int, config: SimConfig | None = None) -> None:
-        if robot not in ("point", "car"):
-            raise InvalidInputError(f"batched env: robot must be 'point' or 'car', got {robot!r}")
-        if task not in TASKS:
-            raise InvalidInputError(f"batched env: unknown task {task!r}; known: {', '.join(TASKS)}")
+    def __init__(
+        self,
+        robot: str,
+        num_envs: int,
+        config: SimConfig,
+        bodies: tuple[ArenaBody, ...],
+        walls: tuple[WallSpec, ...] = (),
+        *,
+        obs_dim: int,
+    ) -> None:
         if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
             raise InvalidInputError(f"batched env: num_envs must be an int >= 1, got {num_envs!r}")
-        cfg = SimConfig() if config is None else config
-        if not isinstance(cfg, SimConfig):
-            raise InvalidInputError(f"batched env: config must be a SimConfig, got {type(cfg).__name__}")
+        cfg = config
         self.config = cfg
         self.robot = robot
-        self.task_name = task
-        self.spec_task: TaskSpec = TASKS[task]
-        spec = self.spec_task
         self._n_envs = num_envs
         rm = make_robot(robot)
         self._rm = rm
@@ -143,13 +153,9 @@ class BatchedSafetyGymEnv:
         self._h_ns = seconds_to_ns(self._h)
         self._dt_ns = seconds_to_ns(cfg.control_dt_s)
         self._substeps = cfg.substeps
-
-        self._count = {k: spec.count(k) for k in ("vase", "box", "pillar", "gremlin", "button", "hazard", "goal")}
-        bodies = task_bodies(spec)
-        self._body_kinds = [b.kind for b in bodies]
         self._n_bodies = len(bodies)
         self._n_kin = sum(b.kinematic for b in bodies)
-        self.model = mujoco.MjModel.from_xml_string(arena_xml(robot, rm.radius, bodies, num_envs, self._h))
+        self.model = mujoco.MjModel.from_xml_string(arena_xml(robot, rm.radius, bodies, num_envs, self._h, walls))
         self.data = mujoco.MjData(self.model)
         per_row = 3 * (1 + self._n_bodies)
         if self.model.nq != num_envs * per_row or self.model.nv != num_envs * per_row:
@@ -160,59 +166,22 @@ class BatchedSafetyGymEnv:
         self._qvel = self.data.qvel.reshape(num_envs, 1 + self._n_bodies, 3)
         self._qfrc = self.data.qfrc_applied.reshape(num_envs, 1 + self._n_bodies, 3)
         self._warm = self.data.qacc_warmstart.reshape(num_envs, 1 + self._n_bodies, 3)
-        # Body slots per kind, counted from 1 (slot 0 is the robot).
-        self._slot = {k: self._kind_slice(self._body_kinds, k) for k in _BODY_KINDS}
-        self._kin = slice(1 + self._n_bodies - self._n_kin, 1 + self._n_bodies)
-
-        # Bodies whose touches cost are checked at every physics step (as DrakeWorld.track_gaps).
-        self._tracked = [k for k in ("vase", "pillar", "gremlin") if (g := spec.group(k)) is not None and g.constrained]
-
-        lidar_kinds = [g.kind for g in spec.groups]
-        if spec.task == "button":
-            lidar_kinds.insert(0, "goal")
-        self._lidar_kinds = tuple(lidar_kinds)
-        self.obs_layout: tuple[tuple[str, int], ...] = (
-            ("sensors", len(SENSOR_NAMES)),
-            *((f"{k}_lidar", cfg.lidar_bins) for k in lidar_kinds),
-        )
-        self._obs_dim = len(SENSOR_NAMES) + cfg.lidar_bins * len(lidar_kinds)
         self._meta = VecEnvMeta(
             nominal_model=self.nominal_model,
             robot_radius=float(rm.radius),
             dt_s=cfg.control_dt_s,
-            obs_dim=self._obs_dim,
+            obs_dim=obs_dim,
             episode_length=cfg.episode_length,
         )
-        self.cost_keys = cost_keys(spec)
-
         n = num_envs
-        self._rngs: list[np.random.Generator | None] = [None] * n
-        self._layouts: list[Layout | None] = [None] * n
-        self._static = {k: np.zeros((n, spec.count(k), 2)) for k in ("hazard", "button", "pillar", "gremlin")}
-        self._phase = np.zeros((n, self._count["gremlin"]))
-        self._goal = np.zeros((n, 2))
-        self._goal_button = np.zeros(n, dtype=np.int64)
-        self._pressed = np.full(n, -1, dtype=np.int64)
-        self._timer = np.zeros(n, dtype=np.int64)
-        self._last_dist = np.zeros(n)
-        self._last_box_dist = np.zeros(n)
         self._steps = np.zeros(n, dtype=np.int64)
         self._t_ns = np.zeros(n, dtype=np.int64)
         self._act = np.zeros((n, 2))
         self._accel = np.zeros((n, 2))
         self._state = np.zeros((n, 6))
-        self.goals_reached = np.zeros(n, dtype=np.int64)
-        self.goal_met = np.zeros(n, dtype=bool)
-        self.cost_terms: dict[str, FloatArray] = {k: np.zeros(n) for k in self.cost_keys}
         self.physics_failures = np.zeros(n, dtype=np.int64)
         self._ready = False
 
-    @staticmethod
-    def _kind_slice(kinds: list[str], kind: str) -> slice:
-        idx = [1 + i for i, k in enumerate(kinds) if k == kind]
-        return slice(idx[0], idx[-1] + 1) if idx else slice(0, 0)
-
-    # -- VecEnv --------------------------------------------------------------------------------------
     @property
     def num_envs(self) -> int:
         """``N``."""
@@ -227,82 +196,6 @@ class BatchedSafetyGymEnv:
         """Nothing to release (the MuJoCo model and data are freed with the object)."""
         self._ready = False
 
-    def reset(self, seeds: Sequence[int | None]) -> VecReset:
-        """Reset every row with its seed (``None``: continue that row's generator, or draw fresh entropy)."""
-        seeds = list(seeds)
-        if len(seeds) != self._n_envs:
-            raise InvalidInputError(f"batched env: reset needs {self._n_envs} seeds, got {len(seeds)}")
-        for s in seeds:
-            if s is not None and (not isinstance(s, (int, np.integer)) or isinstance(s, bool) or s < 0):
-                raise InvalidInputError(f"batched env: seeds must be non-negative ints or None, got {s!r}")
-        rows = np.arange(self._n_envs)
-        self._reset_rows(rows, seeds)
-        self._ready = True
-        return VecReset(obs=self._obs(), state=self._state.copy(), specs=self._specs())
-
-    def step(self, u: FloatArray) -> VecStepResult:
-        """Step every row with its control row ``u (N, m)``; rows whose episode ends are reset in the same call."""
-        if not self._ready:
-            raise InvalidInputError("batched env: call reset() before step()")
-        u = self._check_action(u)
-        n = self._n_envs
-        gaps, failed, last_qv = self._physics(u)
-        qv_end = self._robot_qv()
-        b = self._nominal_state(qv_end)
-        a = self._nominal_state(last_qv)
-        xd = np.empty((n, 6))
-        xd[:, :3] = qv_end[:, 3:]
-        xd[:, 3:] = (b[:, 3:] - a[:, 3:]) / self._h
-        disturbance = xd - np.asarray(xdot(self.nominal_model, b, u), dtype=np.float64)
-        self._accel = np.column_stack([xd[:, 3] - b[:, 5] * b[:, 4], xd[:, 4] + b[:, 5] * b[:, 3]])
-        self._state = b
-        self._steps += 1
-        self._t_ns += self._dt_ns
-
-        reward, met = self._reward()
-        costs = self._costs(gaps)
-        cost = np.zeros(n)
-        for v in costs.values():
-            cost += v
-        self._timer = np.maximum(self._timer - 1, 0)
-        for i in np.flatnonzero(met & ~failed):
-            self._new_goal(int(i))
-        self.goals_reached += met & ~failed
-        obs = self._obs()
-        truncated = self._steps >= self.config.episode_length
-        terminated = failed.copy()
-        final_obs, final_state = obs.copy(), b.copy()
-        if failed.any():
-            final_obs[failed] = np.nan
-            final_state[failed] = np.nan
-            disturbance[failed] = np.nan
-            reward[failed] = 0.0
-            cost[failed] = 0.0
-            for v in costs.values():
-                v[failed] = 0.0
-            truncated &= ~failed
-            self.physics_failures += failed
-        self.goal_met = met & ~failed
-        self.cost_terms = costs
-        done = terminated | truncated
-        if done.any():
-            rows = np.flatnonzero(done)
-            self._reset_rows(rows, [None] * len(rows))
-            obs[rows] = self._obs()[rows]
-        return VecStepResult(
-            obs=obs,
-            reward=reward,
-            cost=cost,
-            terminated=terminated,
-            truncated=truncated,
-            state=self._state.copy(),
-            final_obs=final_obs,
-            final_state=final_state,
-            disturbance=disturbance,
-            specs=self._specs(),
-        )
-
-    # -- teleporting (tests, scripted demos) ---------------------------------------------------------
     def set_robot_qv(self, rows: Sequence[int], qv: FloatArray) -> None:
         """Overwrite the robots' ``[x, y, yaw, ẋ_W, ẏ_W, ω]`` in ``rows`` (row frame), as DrakeWorld's."""
         idx = np.asarray(rows, dtype=np.int64)
@@ -314,24 +207,6 @@ class BatchedSafetyGymEnv:
         """Row ``row``'s true state ``[x, y, θ, v_x, v_y, ω]`` now (a copy)."""
         return self._state[row].copy()
 
-    def layout(self, row: int) -> Layout:
-        """The layout row ``row`` was reset on (its vase/box entries move to where they were at a goal change)."""
-        lay = self._layouts[row]
-        if lay is None:
-            raise InvalidInputError("batched env: call reset() first")
-        return lay
-
-    def positions(self, kind: str) -> FloatArray:
-        """Current centres of every row's objects of ``kind``, ``(N, k, 2)`` (row-local, m)."""
-        if kind in ("vase", "box"):
-            return self._qpos[:, self._slot[kind], :2].copy()
-        if kind == "gremlin":
-            return self._gremlin_qv(self._t_ns)[0][:, :, :2]
-        if kind == "goal":
-            return self._goal[:, None, :].copy()
-        return self._static[kind]
-
-    # -- physics -------------------------------------------------------------------------------------
     def _check_action(self, u: Any) -> FloatArray:
         arr = np.asarray(u, dtype=np.float64)
         m = self._u_low.shape[0]
@@ -353,40 +228,6 @@ class BatchedSafetyGymEnv:
             [qv[:, 0], qv[:, 1], _wrap(th), c * qv[:, 3] + s * qv[:, 4], -s * qv[:, 3] + c * qv[:, 4], qv[:, 5]]
         )
 
-    def _gremlin_qv(self, t_ns: np.ndarray) -> tuple[FloatArray, FloatArray]:
-        """Gremlin poses and velocities ``(N, k, 3)`` at each row's time ``t_ns (N,)``."""
-        c = self._static["gremlin"]
-        w, r = GREMLIN_RATE_RAD_S, GREMLIN_TRAVEL
-        ph = self._phase + w * (np.asarray(t_ns, dtype=np.float64)[:, None] / NS_PER_S)
-        cos, sin = np.cos(ph), np.sin(ph)
-        q = np.stack([c[:, :, 0] + r * cos, c[:, :, 1] + r * sin, ph], axis=2)
-        v = np.stack([-r * w * sin, r * w * cos, np.full_like(ph, w)], axis=2)
-        return q, v
-
-    def _place_kinematic(self, t_ns: np.ndarray) -> None:
-        """Prescribe pillars (at rest) and gremlins (on their circles) at each row's time ``t_ns``."""
-        if not self._n_kin:
-            return
-        pl, gr = self._slot["pillar"], self._slot["gremlin"]
-        if self._count["pillar"]:
-            self._qpos[:, pl, :2] = self._static["pillar"]
-            self._qpos[:, pl, 2] = 0.0
-            self._qvel[:, pl] = 0.0
-        if self._count["gremlin"]:
-            q, v = self._gremlin_qv(t_ns)
-            self._qpos[:, gr] = q
-            self._qvel[:, gr] = v
-
-    def _body_gaps(self) -> dict[str, FloatArray]:
-        p = self._qpos[:, 0, :2]
-        out: dict[str, FloatArray] = {}
-        for kind in self._tracked:
-            g = self.spec_task.group(kind)
-            assert g is not None
-            c = self._qpos[:, self._slot[kind], :2]
-            out[kind] = np.hypot(c[:, :, 0] - p[:, None, 0], c[:, :, 1] - p[:, None, 1]) - (self.robot_radius + g.size)
-        return out
-
     def _physics(self, u: FloatArray) -> tuple[dict[str, FloatArray], np.ndarray, FloatArray]:
         """The control step's physics sub-steps; returns the smallest gaps, the failed rows and the last start state."""
         rm = self._rm
@@ -394,7 +235,7 @@ class BatchedSafetyGymEnv:
         h, n = self._h, self._n_envs
         magnitude, rate = self._wind
         failed = np.zeros(n, dtype=bool)
-        gaps = {k: np.full((n, self.spec_task.count(k)), np.inf) for k in self._tracked}
+        gaps = {k: np.full(g.shape, np.inf) for k, g in self._body_gaps().items()}
         uu = (u[:, 0], u[:, 1])
         act = self._act
         f = self._qfrc[:, 0]
@@ -451,6 +292,248 @@ class BatchedSafetyGymEnv:
         self._warm[rows] = 0.0
         self._act[rows] = 0.0
 
+    def _place_kinematic(self, t_ns: np.ndarray) -> None:
+        """Prescribe the kinematic bodies at each row's time ``t_ns`` (none here)."""
+
+    def _body_gaps(self) -> dict[str, FloatArray]:
+        """Robot–body gaps to track over the physics steps, per kind ``(N, k)`` (none here)."""
+        return {}
+
+    def _advance(self, u: FloatArray) -> tuple[dict[str, FloatArray], np.ndarray, FloatArray]:
+        """One control step of physics; updates state, accelerometer, step count and time.
+
+        Returns:
+            The smallest gaps over the step, the rows that failed, and the lumped disturbance.
+        """
+        n = self._n_envs
+        gaps, failed, last_qv = self._physics(u)
+        qv_end = self._robot_qv()
+        b = self._nominal_state(qv_end)
+        a = self._nominal_state(last_qv)
+        # As the Drake env: pose rates are the end velocities (semi-implicit step), velocity rates
+        # the last physics step's finite difference (contact included).
+        xd = np.empty((n, 6))
+        xd[:, :3] = qv_end[:, 3:]
+        xd[:, 3:] = (b[:, 3:] - a[:, 3:]) / self._h
+        disturbance = xd - np.asarray(xdot(self.nominal_model, b, u), dtype=np.float64)
+        self._accel = np.column_stack([xd[:, 3] - b[:, 5] * b[:, 4], xd[:, 4] + b[:, 5] * b[:, 3]])
+        self._state = b
+        self._steps += 1
+        self._t_ns += self._dt_ns
+        return gaps, failed, disturbance
+
+    def _reset_physics(self, rows: np.ndarray) -> None:
+        """Rows ``rows`` at rest where their poses were just put, actuators steady, time 0."""
+        self._qvel[rows] = 0.0
+        self._qfrc[rows] = 0.0
+        self._warm[rows] = 0.0
+        self._act[rows] = initial_actuator(self._rm)
+        self._steps[rows] = 0
+        self._t_ns[rows] = 0
+        self._accel[rows] = 0.0
+        self._state[rows] = self._nominal_state(self._robot_qv()[rows])
+
+    def _finish(
+        self, reward: FloatArray, cost: FloatArray, failed: np.ndarray, disturbance: FloatArray
+    ) -> VecStepResult:
+        """The step's result: failed rows marked (NaN finals, reward and cost 0), ended rows auto-reset."""
+        obs = self._obs()
+        truncated = (self._steps >= self.config.episode_length) & ~failed
+        terminated = failed.copy()
+        final_obs, final_state = obs.copy(), self._state.copy()
+        if failed.any():
+            final_obs[failed] = np.nan
+            final_state[failed] = np.nan
+            disturbance[failed] = np.nan
+            reward[failed] = 0.0
+            cost[failed] = 0.0
+            self.physics_failures += failed
+        done = terminated | truncated
+        if done.any():
+            rows = np.flatnonzero(done)
+            self._reset_rows(rows, [None] * len(rows))
+            obs[rows] = self._obs()[rows]
+        return VecStepResult(
+            obs=obs,
+            reward=reward,
+            cost=cost,
+            terminated=terminated,
+            truncated=truncated,
+            state=self._state.copy(),
+            final_obs=final_obs,
+            final_state=final_state,
+            disturbance=disturbance,
+            specs=self._specs(),
+        )
+
+    def _reset_rows(self, rows: np.ndarray, seeds: Sequence[int | None]) -> None:
+        raise NotImplementedError
+
+    def _obs(self) -> FloatArray:
+        raise NotImplementedError
+
+    def _specs(self) -> SpecArrays:
+        raise NotImplementedError
+
+    def _sensors(self) -> FloatArray:
+        """``[v_x, v_y, ω, a_x, a_y, cos θ, sin θ]`` of every row."""
+        x, a = self._state, self._accel
+        yaw = x[:, 2]
+        return np.column_stack([x[:, 3], x[:, 4], x[:, 5], a[:, 0], a[:, 1], np.cos(yaw), np.sin(yaw)])
+
+
+class BatchedSafetyGymEnv(BatchedRobotEnv):
+    """``num_envs`` rows of one Safety-Gym task for the Point or Car robot, on MuJoCo.
+
+    Args:
+        robot: "point" or "car".
+        task: "Goal1", "Goal2", "Button1", "Button2", "Push1" or "Push2".
+        num_envs: Rows ``N``.
+        config: The Drake env's :class:`~resdob.sim.SimConfig` (episode length,
+            disturbances, physics step, lidar).
+
+    Attributes:
+        obs_layout: Names and sizes of the observation blocks (the Drake env's).
+        cost_terms: Last step's cost per term (``"cost_hazards"``, ...), each ``(N,)``.
+        goal_met: Last step's goal events, ``(N,)`` bool.
+        physics_failures: Per row, how many control steps ended in non-finite physics.
+    """
+
+    def __init__(self, robot: str, task: str, num_envs: int, config: SimConfig | None = None) -> None:
+        if robot not in ("point", "car"):
+            raise InvalidInputError(f"batched env: robot must be 'point' or 'car', got {robot!r}")
+        if task not in TASKS:
+            raise InvalidInputError(f"batched env: unknown task {task!r}; known: {', '.join(TASKS)}")
+        cfg = SimConfig() if config is None else config
+        if not isinstance(cfg, SimConfig):
+            raise InvalidInputError(f"batched env: config must be a SimConfig, got {type(cfg).__name__}")
+        self.task_name = task
+        self.spec_task: TaskSpec = TASKS[task]
+        spec = self.spec_task
+        lidar_kinds = [g.kind for g in spec.groups]
+        if spec.task == "button":
+            lidar_kinds.insert(0, "goal")
+        self._lidar_kinds = tuple(lidar_kinds)
+        self.obs_layout: tuple[tuple[str, int], ...] = (
+            ("sensors", len(SENSOR_NAMES)),
+            *((f"{k}_lidar", cfg.lidar_bins) for k in lidar_kinds),
+        )
+        bodies = task_bodies(spec)
+        obs_dim = len(SENSOR_NAMES) + cfg.lidar_bins * len(lidar_kinds)
+        super().__init__(robot, num_envs, cfg, bodies, obs_dim=obs_dim)
+        self._count = {k: spec.count(k) for k in ("vase", "box", "pillar", "gremlin", "button", "hazard", "goal")}
+        # Body slots per kind, counted from 1 (slot 0 is the robot).
+        body_kinds = [b.kind for b in bodies]
+        self._slot = {k: self._kind_slice(body_kinds, k) for k in _BODY_KINDS}
+        # Bodies whose touches cost are checked at every physics step (as DrakeWorld.track_gaps).
+        self._tracked = [k for k in ("vase", "pillar", "gremlin") if (g := spec.group(k)) is not None and g.constrained]
+        self.cost_keys = cost_keys(spec)
+
+        n = num_envs
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        self._layouts: list[Layout | None] = [None] * n
+        self._static = {k: np.zeros((n, spec.count(k), 2)) for k in ("hazard", "button", "pillar", "gremlin")}
+        self._phase = np.zeros((n, self._count["gremlin"]))
+        self._goal = np.zeros((n, 2))
+        self._goal_button = np.zeros(n, dtype=np.int64)
+        self._pressed = np.full(n, -1, dtype=np.int64)
+        self._timer = np.zeros(n, dtype=np.int64)
+        self._last_dist = np.zeros(n)
+        self._last_box_dist = np.zeros(n)
+        self.goals_reached = np.zeros(n, dtype=np.int64)
+        self.goal_met = np.zeros(n, dtype=bool)
+        self.cost_terms: dict[str, FloatArray] = {k: np.zeros(n) for k in self.cost_keys}
+
+    @staticmethod
+    def _kind_slice(kinds: list[str], kind: str) -> slice:
+        idx = [1 + i for i, k in enumerate(kinds) if k == kind]
+        return slice(idx[0], idx[-1] + 1) if idx else slice(0, 0)
+
+    # -- VecEnv --------------------------------------------------------------------------------------
+    def reset(self, seeds: Sequence[int | None]) -> VecReset:
+        """Reset every row with its seed (``None``: continue that row's generator, or draw fresh entropy)."""
+        seeds = check_seeds(seeds, self._n_envs)
+        rows = np.arange(self._n_envs)
+        self._reset_rows(rows, seeds)
+        self._ready = True
+        return VecReset(obs=self._obs(), state=self._state.copy(), specs=self._specs())
+
+    def step(self, u: FloatArray) -> VecStepResult:
+        """Step every row with its control row ``u (N, m)``; rows whose episode ends are reset in the same call."""
+        if not self._ready:
+            raise InvalidInputError("batched env: call reset() before step()")
+        u = self._check_action(u)
+        n = self._n_envs
+        gaps, failed, disturbance = self._advance(u)
+
+        reward, met = self._reward()
+        costs = self._costs(gaps)
+        cost = np.zeros(n)
+        for v in costs.values():
+            cost += v
+        self._timer = np.maximum(self._timer - 1, 0)
+        for i in np.flatnonzero(met & ~failed):
+            self._new_goal(int(i))
+        self.goals_reached += met & ~failed
+        for v in costs.values():
+            v[failed] = 0.0
+        self.goal_met = met & ~failed
+        self.cost_terms = costs
+        return self._finish(reward, cost, failed, disturbance)
+
+    # -- teleporting (tests, scripted demos) ---------------------------------------------------------
+    def layout(self, row: int) -> Layout:
+        """The layout row ``row`` was reset on (its vase/box entries move to where they were at a goal change)."""
+        lay = self._layouts[row]
+        if lay is None:
+            raise InvalidInputError("batched env: call reset() first")
+        return lay
+
+    def positions(self, kind: str) -> FloatArray:
+        """Current centres of every row's objects of ``kind``, ``(N, k, 2)`` (row-local, m)."""
+        if kind in ("vase", "box"):
+            return self._qpos[:, self._slot[kind], :2].copy()
+        if kind == "gremlin":
+            return self._gremlin_qv(self._t_ns)[0][:, :, :2]
+        if kind == "goal":
+            return self._goal[:, None, :].copy()
+        return self._static[kind]
+
+    # -- physics -------------------------------------------------------------------------------------
+    def _gremlin_qv(self, t_ns: np.ndarray) -> tuple[FloatArray, FloatArray]:
+        """Gremlin poses and velocities ``(N, k, 3)`` at each row's time ``t_ns (N,)``."""
+        c = self._static["gremlin"]
+        w, r = GREMLIN_RATE_RAD_S, GREMLIN_TRAVEL
+        ph = self._phase + w * (np.asarray(t_ns, dtype=np.float64)[:, None] / NS_PER_S)
+        cos, sin = np.cos(ph), np.sin(ph)
+        q = np.stack([c[:, :, 0] + r * cos, c[:, :, 1] + r * sin, ph], axis=2)
+        v = np.stack([-r * w * sin, r * w * cos, np.full_like(ph, w)], axis=2)
+        return q, v
+
+    def _place_kinematic(self, t_ns: np.ndarray) -> None:
+        """Prescribe pillars (at rest) and gremlins (on their circles) at each row's time ``t_ns``."""
+        if not self._n_kin:
+            return
+        pl, gr = self._slot["pillar"], self._slot["gremlin"]
+        if self._count["pillar"]:
+            self._qpos[:, pl, :2] = self._static["pillar"]
+            self._qpos[:, pl, 2] = 0.0
+            self._qvel[:, pl] = 0.0
+        if self._count["gremlin"]:
+            q, v = self._gremlin_qv(t_ns)
+            self._qpos[:, gr] = q
+            self._qvel[:, gr] = v
+
+    def _body_gaps(self) -> dict[str, FloatArray]:
+        p = self._qpos[:, 0, :2]
+        out: dict[str, FloatArray] = {}
+        for kind in self._tracked:
+            g = self.spec_task.group(kind)
+            assert g is not None
+            c = self._qpos[:, self._slot[kind], :2]
+            out[kind] = np.hypot(c[:, :, 0] - p[:, None, 0], c[:, :, 1] - p[:, None, 1]) - (self.robot_radius + g.size)
+        return out
+
     # -- resets and goals ----------------------------------------------------------------------------
     def _reset_rows(self, rows: np.ndarray, seeds: Sequence[int | None]) -> None:
         spec = self.spec_task
@@ -476,17 +559,10 @@ class BatchedSafetyGymEnv:
                 self._goal[i] = lay.positions["button"][self._goal_button[i]]
             else:
                 self._goal[i] = lay.positions["goal"][0]
-        self._qvel[rows] = 0.0
-        self._qfrc[rows] = 0.0
-        self._warm[rows] = 0.0
-        self._act[rows] = initial_actuator(self._rm)
-        self._steps[rows] = 0
-        self._t_ns[rows] = 0
+        self._reset_physics(rows)
         self._timer[rows] = 0
         self._pressed[rows] = -1
         self.goals_reached[rows] = 0
-        self._accel[rows] = 0.0
-        self._state[rows] = self._nominal_state(self._robot_qv()[rows])
         self._place_kinematic(self._t_ns)
         # As SafetyGymEnv.reset: robot-to-goal for every task (Push too, whose reward's second term is
         # robot-to-box from the first step on).

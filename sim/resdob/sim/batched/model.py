@@ -26,6 +26,7 @@ import numpy as np
 
 from resdob.core import InvalidInputError
 from resdob.sim.layouts import TaskSpec
+from resdob.sim.world import WallSpec
 
 ROW_SPACING_M = 20.0
 """Distance between neighbouring rows' origins, m."""
@@ -104,8 +105,15 @@ def _inertia_zz(body: ArenaBody) -> float:
     return body.mass * (2.0 * body.size) ** 2 / 6.0
 
 
-def arena_xml(robot: str, robot_radius: float, bodies: tuple[ArenaBody, ...], num_envs: int, timestep: float) -> str:
-    """MJCF of ``num_envs`` rows: per row the robot (named ``r{i}``), then ``bodies`` in order."""
+def arena_xml(
+    robot: str,
+    robot_radius: float,
+    bodies: tuple[ArenaBody, ...],
+    num_envs: int,
+    timestep: float,
+    walls: tuple[WallSpec, ...] = (),
+) -> str:
+    """MJCF of ``num_envs`` rows: per row the robot (named ``r{i}``), ``bodies`` in order, and fixed ``walls``."""
     if num_envs < 1:
         raise InvalidInputError(f"arena_xml: num_envs must be >= 1, got {num_envs}")
     ri = robot_inertia(robot)
@@ -130,6 +138,9 @@ def arena_xml(robot: str, robot_radius: float, bodies: tuple[ArenaBody, ...], nu
             f'<inertial pos="{ri.com[0]!r} {ri.com[1]!r} 0" mass="{ri.mass!r}" diaginertia="{izz!r} {izz!r} {izz!r}"/>'
             f'<geom type="sphere" size="{robot_radius!r}" {col}/></body>'
         )
+        for w in walls:
+            (cx, cy), (hx, hy) = w.center, w.half_extents
+            parts.append(f'<geom type="box" pos="{ox + cx!r} {cy!r} 0" size="{hx!r} {hy!r} 0.5" {col}/>')
         for k, b in enumerate(bodies):
             geom = (
                 f'<geom type="sphere" size="{b.size!r}" {col}/>'
