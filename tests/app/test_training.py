@@ -70,13 +70,13 @@ def test_filtered_action_is_executed_and_stored(monkeypatch):
     cfg = tiny_config("res-cbf", steps=80)
     tr = Trainer(cfg, env_factory=toy_env, layer_factory=toy_layer)
     executed: list[np.ndarray] = []
-    orig = tr.pool.step
+    orig = tr.envs.step
 
     def spy(u):
         executed.append(np.asarray(u).copy())
         return orig(u)
 
-    tr.pool.step = spy
+    tr.envs.step = spy
     stored_logp = {}
     orig_add = tr.buffer.add
 
@@ -140,7 +140,7 @@ def test_interrupt_saves_boundary_checkpoint_and_resume_is_exact(tmp_path, monke
         calls["n"] += 1
         if calls["n"] == 3:
             # simulate Ctrl-C in the middle of epoch 3, after some of its steps ran
-            self.pool.step(np.zeros((2, 2)))
+            self.envs.step(np.zeros((2, 2)))
             raise KeyboardInterrupt
         return orig(self, on_steps, on_phase)
 

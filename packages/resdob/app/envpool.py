@@ -3,7 +3,9 @@
 Unlike ``gymnasium.vector``, the pool hands back each env's own ``info`` dict
 (the safety stack needs the per-env :class:`~resdob.core.SafetyContext` and true
 state), and resets an env in the same call as the step that ended its episode,
-returning both the final and the new first observation.
+returning both the final and the new first observation. :class:`PoolVecEnv`
+puts such a pool behind :class:`resdob.core.VecEnv`, the interface the training
+loop steps.
 
 Worker processes (``workers > 0``) use the ``spawn`` start method and build
 their envs from a picklable factory; each env is still seeded and stepped
@@ -20,7 +22,20 @@ from typing import Any
 
 import numpy as np
 
-from resdob.core import ControlAffineModel, ResdobError, ns_to_seconds
+from resdob.core import (
+    Circle,
+    ControlAffineModel,
+    FloatArray,
+    HalfPlane,
+    InvalidInputError,
+    MovingCircle,
+    ResdobError,
+    SafetyContext,
+    SafetySpec,
+    SafetyStep,
+    ns_to_seconds,
+)
+from resdob.core.vecenv import SpecArrays, VecEnvMeta, VecReset, VecStepResult
 
 
 @dataclass(frozen=True)
@@ -228,3 +243,114 @@ class SubprocessPool:
 
 
 EnvPool = InProcessPool | SubprocessPool
+
+
+class PoolVecEnv:
+    """A pool of Gymnasium envs seen through :class:`resdob.core.VecEnv` (the Drake reference backend).
+
+    Each row's ``info`` is read once, here, into arrays: the step's cost, true
+    state and disturbance, and the safety sets as :class:`resdob.core.SpecArrays`
+    (circles, moving ones included, then half-planes). While every env reports
+    the same spec objects as in the previous call the previous arrays are
+    returned again, so a static world costs no repacking.
+
+    Args:
+        pool: The envs (in this process or in workers); closed with this object.
+        episode_length: The pool's time limit (reported in :attr:`meta`).
+    """
+
+    def __init__(self, pool: EnvPool, episode_length: int) -> None:
+        self.pool = pool
+        m = pool.meta
+        self._meta = VecEnvMeta(
+            nominal_model=m.nominal_model,
+            robot_radius=m.robot_radius,
+            dt_s=m.dt_s,
+            obs_dim=m.obs_dim,
+            episode_length=episode_length,
+        )
+        self._specs_key: tuple[Any, ...] | None = None
+        self._specs: SpecArrays | None = None
+
+    @property
+    def num_envs(self) -> int:
+        """``N``."""
+        return int(self.pool.num_envs)
+
+    @property
+    def meta(self) -> VecEnvMeta:
+        """Model, robot radius, control period, observation size, episode length."""
+        return self._meta
+
+    def _spec_arrays(self, contexts: Sequence[SafetyContext]) -> SpecArrays:
+        key = tuple(c.specs for c in contexts)
+        last = self._specs_key
+        if self._specs is not None and last is not None and all(a is b for a, b in zip(last, key)):
+            return self._specs
+        self._specs_key, self._specs = key, spec_arrays(key)
+        return self._specs
+
+    def reset(self, seeds: Sequence[int | None]) -> VecReset:
+        """Reset every env with its seed."""
+        rows = [(obs, SafetyStep.from_info(info)) for obs, info in self.pool.reset(seeds)]
+        return VecReset(
+            obs=np.stack([o for o, _ in rows]),
+            state=np.stack([s.state for _, s in rows]),
+            specs=self._spec_arrays([s.context for _, s in rows]),
+        )
+
+    def step(self, u: FloatArray) -> VecStepResult:
+        """Step every env with its row of ``u``; ended episodes are reset in the same call."""
+        results = self.pool.step(np.asarray(u, dtype=np.float64))
+        n = len(results)
+        steps = [SafetyStep.from_info(r.info) for r in results]
+        nxt = [SafetyStep.from_info(r.reset[1]) if r.reset is not None else s for r, s in zip(results, steps)]
+        final_state = np.stack([s.state for s in steps])
+        dist = np.full(final_state.shape, np.nan)
+        for i, s in enumerate(steps):
+            if s.disturbance is not None and s.disturbance.shape == dist.shape[1:]:
+                dist[i] = s.disturbance
+        return VecStepResult(
+            obs=np.stack([r.reset[0] if r.reset is not None else r.obs for r in results]),
+            reward=np.array([r.reward for r in results], dtype=np.float64),
+            cost=np.array([s.cost for s in steps], dtype=np.float64),
+            terminated=np.array([r.terminated for r in results], dtype=bool),
+            truncated=np.array([r.reset is not None and not r.terminated for r in results], dtype=bool),
+            state=np.stack([s.state for s in nxt]),
+            final_obs=np.stack([r.obs for r in results]).reshape(n, -1),
+            final_state=final_state,
+            disturbance=dist,
+            specs=self._spec_arrays([s.context for s in nxt]),
+        )
+
+    def render(self, i: int) -> Any:
+        """``env[i].render()``."""
+        return self.pool.render(i)
+
+    def close(self) -> None:
+        """Close the envs (and their worker processes)."""
+        self.pool.close()
+
+
+def spec_arrays(specs_per_env: Sequence[Sequence[SafetySpec]]) -> SpecArrays:
+    """Per-env spec sequences as :class:`SpecArrays`: circles (static and moving) first, then half-planes.
+
+    Raises:
+        InvalidInputError: The envs differ in how many circles or planes they have.
+    """
+    circles = [[s for s in seq if isinstance(s, Circle | MovingCircle)] for seq in specs_per_env]
+    planes = [[s for s in seq if isinstance(s, HalfPlane)] for seq in specs_per_env]
+    n = len(circles)
+    kc, kp = (len(circles[0]), len(planes[0])) if n else (0, 0)
+    if any(len(c) != kc for c in circles) or any(len(p) != kp for p in planes):
+        raise InvalidInputError("every environment needs the same number of circles and of half-planes")
+    cc, cv, cr = np.zeros((n, kc, 2)), np.zeros((n, kc, 2)), np.zeros((n, kc))
+    pn, po = np.zeros((n, kp, 2)), np.zeros((n, kp))
+    for e in range(n):
+        for k, c in enumerate(circles[e]):
+            cc[e, k], cr[e, k] = c.center, c.radius
+            if isinstance(c, MovingCircle):
+                cv[e, k] = c.velocity
+        for k, p in enumerate(planes[e]):
+            pn[e, k], po[e, k] = p.normal, p.offset
+    return SpecArrays(cc, cv, cr, pn, po)

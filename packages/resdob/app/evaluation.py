@@ -75,7 +75,7 @@ def evaluate(
             rep.infeasible += vs.infeasible
             rep.steps += 1
             if video is not None and not reports:
-                frame = trainer.pool.render(0)
+                frame = getattr(trainer.envs, "render", lambda i: None)(0)
                 if frame is not None:
                     frames.append(np.asarray(frame))
             if vs.finished:

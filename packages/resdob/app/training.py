@@ -34,6 +34,7 @@ from __future__ import annotations
 import copy
 import csv
 import dataclasses
+import importlib
 import json
 import math
 import time
@@ -46,7 +47,7 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from resdob.app.envpool import EnvMeta, InProcessPool, SubprocessPool
+from resdob.app.envpool import EnvPool, InProcessPool, PoolVecEnv, SubprocessPool
 from resdob.app.threads import limit_blas_threads
 from resdob.core import (
     METHOD_NAMES,
@@ -55,9 +56,10 @@ from resdob.core import (
     InvalidInputError,
     MethodName,
     ResdobError,
-    SafetyContext,
-    SafetyStep,
+    SpecArrays,
     TransitionBatch,
+    VecEnv,
+    VecEnvMeta,
     config_from_dict,
     config_to_dict,
     option,
@@ -86,6 +88,7 @@ from resdob.methods import (
     default_residual_config,
     method_spec,
 )
+from resdob.safety import SpecBatch
 
 ROBOTS = ("point", "car", "f110")
 TASKS = ("goal1", "goal2", "button1", "button2", "push1", "push2", "arena")
@@ -133,6 +136,9 @@ class TrainConfig:
         "goal1", help="Safety-Gym task (arena: the F1/10 car's)"
     )
     method: MethodName = option("res-dob-cbf", help=METHOD_HELP)
+    backend: Literal["drake", "mujoco"] = option(
+        "drake", help="simulator: 'drake' (the reference Gymnasium envs) or 'mujoco' (batched, resdob.sim.batched)"
+    )
     steps: int = option(60_000, help="total environment steps (rounded up to whole epochs); default fits `make run`")
     seed: int = option(0, help="seed of everything random in the run")
     num_envs: int = option(4, help="environments stepped together (vectorised rollouts)")
@@ -155,6 +161,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         env_id(self.robot, self.task)
         method_spec(self.method)
+        if self.backend not in ("drake", "mujoco"):
+            raise InvalidInputError(f"TrainConfig: backend must be 'drake' or 'mujoco', got {self.backend!r}")
         for name in ("steps", "num_envs", "epoch_steps", "episode_length"):
             if getattr(self, name) < 1:
                 raise InvalidInputError(f"TrainConfig: {name} must be ≥ 1, got {getattr(self, name)}")
@@ -242,11 +250,49 @@ class VecStep:
     fallbacks: int
     dob_errors: list[float]
     transitions: tuple[np.ndarray, np.ndarray, np.ndarray]
-    final_obs: dict[int, np.ndarray]
+    final_obs: np.ndarray
     finished: list[tuple[float, float]]
 
 
-LayerFactory = Callable[[MethodSpec, EnvMeta, ResidualConfig], SafetyLayer]
+LayerFactory = Callable[[MethodSpec, VecEnvMeta, ResidualConfig], SafetyLayer]
+
+
+def make_vec_env(
+    cfg: TrainConfig, *, env_factory: Callable[[], Any] | None = None, workers: int | None = None
+) -> VecEnv:
+    """The run's ``num_envs`` environments behind :class:`resdob.core.VecEnv`, from ``cfg.backend``.
+
+    ``"drake"``: a pool of the Gymnasium envs (``env_factory`` builds one, default
+    :func:`make_env`), in this process or in ``workers`` processes, through
+    :class:`~resdob.app.envpool.PoolVecEnv`. ``"mujoco"``: the batched simulator
+    ``resdob.sim.batched.make_vec_env``, imported only when asked for.
+
+    Raises:
+        ResdobError: The batched backend is asked for but not available in this tree.
+        InvalidInputError: ``env_factory`` given with the batched backend (it builds Gymnasium envs).
+    """
+    from resdob.sim.config import SimConfig
+
+    if cfg.backend == "mujoco":
+        if env_factory is not None:
+            raise InvalidInputError("env_factory builds Gymnasium envs for the drake backend, not for mujoco")
+        try:
+            batched = importlib.import_module("resdob.sim.batched")
+        except ImportError as err:
+            raise ResdobError(f"backend 'mujoco' is not available here ({err}); use --backend drake") from err
+        sim = SimConfig(episode_length=cfg.episode_length, disturbance=cfg.disturbance)
+        env = batched.make_vec_env(cfg.robot, cfg.task, cfg.num_envs, sim)
+        if not isinstance(env, VecEnv):
+            raise ResdobError("resdob.sim.batched.make_vec_env did not return a VecEnv")
+        return env
+    factory = env_factory or partial(make_env, cfg)
+    nw = cfg.env_workers if workers is None else workers
+    pool: EnvPool = (
+        SubprocessPool(factory, cfg.num_envs, cfg.episode_length, nw)
+        if nw > 0
+        else InProcessPool(factory, cfg.num_envs, cfg.episode_length)
+    )
+    return PoolVecEnv(pool, cfg.episode_length)
 
 
 class Trainer:
@@ -278,14 +324,8 @@ class Trainer:
         limit_blas_threads(1)
         self.cfg = cfg
         self.spec = method_spec(cfg.method)
-        nw = cfg.env_workers if workers is None else workers
-        if nw > 0:
-            self.pool: InProcessPool | SubprocessPool = SubprocessPool(
-                env_factory or partial(make_env, cfg), cfg.num_envs, cfg.episode_length, nw
-            )
-        else:
-            self.pool = InProcessPool(env_factory or partial(make_env, cfg), cfg.num_envs, cfg.episode_length)
-        meta = self.pool.meta
+        self.envs: VecEnv = make_vec_env(cfg, env_factory=env_factory, workers=workers)
+        meta = self.envs.meta
         self.meta = meta
         self.model: ControlAffineModel = meta.nominal_model
         self.dt_s = meta.dt_s
@@ -307,17 +347,17 @@ class Trainer:
         n = cfg.num_envs
         self.obs = np.zeros((n, self.obs_dim))
         self.x = np.zeros((n, self.model.state_dim))
-        self.ctx: list[SafetyContext] = [SafetyContext()] * n
-        self.true_d: list[np.ndarray | None] = [None] * n
+        self.specs: SpecArrays | None = None
+        self.true_d = np.full((n, self.model.state_dim), np.nan)
         self.u_prev = np.zeros((n, self.act_dim))
         self.fresh = np.ones(n, dtype=bool)
         self.ep_return = np.zeros(n)
         self.ep_cost = np.zeros(n)
         self.k = 0  # vector steps since the last full reset (the observer's clock)
-        self._packed: tuple[tuple[Any, ...], Any] | None = None
+        self._packed: tuple[SpecArrays, SpecBatch] | None = None
         self._snapshot = self.state_dict()
 
-    def _default_layer(self, spec: MethodSpec, meta: EnvMeta, residual: ResidualConfig) -> SafetyLayer:
+    def _default_layer(self, spec: MethodSpec, meta: VecEnvMeta, residual: ResidualConfig) -> SafetyLayer:
         return build_safety_layer(
             spec,
             model=meta.nominal_model,
@@ -328,16 +368,11 @@ class Trainer:
         )
 
     # -- environment bookkeeping ----------------------------------------------------------------
-    def _take(self, i: int, obs: np.ndarray, step: SafetyStep) -> None:
-        self.obs[i] = obs
-        self.x[i] = step.state
-        self.ctx[i] = step.context
-        self.true_d[i] = step.disturbance
-
     def reset(self, seeds: list[int | None]) -> None:
         """Reset every env (``seeds`` per env) and restart the observer."""
-        for i, (obs, info) in enumerate(self.pool.reset(seeds)):
-            self._take(i, obs, SafetyStep.from_info(info))
+        r = self.envs.reset(seeds)
+        self.obs, self.x, self.specs = r.obs.copy(), r.state.copy(), r.specs
+        self.true_d = np.full_like(self.x, np.nan)
         self.u_prev[:] = 0.0
         self.fresh[:] = True
         self.ep_return[:] = 0.0
@@ -359,15 +394,17 @@ class Trainer:
             est = dob.estimate
         return est
 
-    def _specs(self) -> Any:
-        """The step's safety sets, packed once and reused while every env reports the same spec objects."""
-        key = tuple(c.specs for c in self.ctx)
-        if self._packed is not None and all(a is b for a, b in zip(self._packed[0], key)):
+    def _specs(self) -> SpecBatch:
+        """The step's safety sets for the filter, converted once per :class:`SpecArrays` the envs hand back."""
+        a = self.specs
+        if a is None:
+            raise ResdobError("Trainer: reset the environments before stepping them")
+        if self._packed is not None and self._packed[0] is a:
             return self._packed[1]
-        from resdob.safety import pack_specs
-
-        packed = pack_specs(self.ctx)
-        self._packed = (key, packed)
+        packed = SpecBatch.from_arrays(
+            a.circle_center, a.circle_velocity, a.circle_radius, a.plane_normal, a.plane_offset
+        )
+        self._packed = (a, packed)
         return packed
 
     def _filter(self, u_rl: np.ndarray, est: DisturbanceEstimate | None) -> tuple[np.ndarray, np.ndarray, int, int]:
@@ -396,51 +433,38 @@ class Trainer:
                 prior = pf + np.einsum("bij,bj->bi", pg, self.u_prev)
             for i in range(n):
                 d_true = self.true_d[i]
-                if d_true is not None and not self.fresh[i] and est.fault_of(i) is None:
+                if np.isfinite(d_true).all() and not self.fresh[i] and est.fault_of(i) is None:
                     left = d_true if prior is None else d_true - prior[i]
                     dob_errors.append(float(np.linalg.norm(d_hat[i, ch] - left[ch])))
         stored = action.action.copy()
         stored[intervened] = self.amap.to_policy(u[intervened])
-        results = self.pool.step(u)
+        res = self.envs.step(u)
         x0 = self.x.copy()
-        x1 = np.empty_like(x0)
-        reward, cost = np.zeros(n), np.zeros(n)
-        term, trunc = np.zeros(n), np.zeros(n)
-        final_obs: dict[int, np.ndarray] = {}
-        finished: list[tuple[float, float]] = []
-        for i, r in enumerate(results):
-            step = SafetyStep.from_info(r.info)
-            c = step.cost
-            reward[i], cost[i] = r.reward, c
-            x1[i] = step.state
-            self.ep_return[i] += r.reward
-            self.ep_cost[i] += c
-            if r.reset is not None:
-                term[i], trunc[i] = float(r.terminated), float(not r.terminated)
-                final_obs[i] = r.obs
-                finished.append((float(self.ep_return[i]), float(self.ep_cost[i])))
-                self.ep_return[i] = self.ep_cost[i] = 0.0
-                self._take(i, r.reset[0], SafetyStep.from_info(r.reset[1]))
-                self.fresh[i] = True
-            else:
-                self._take(i, r.obs, step)
-                self.fresh[i] = False
+        done = res.done
+        self.ep_return += res.reward
+        self.ep_cost += res.cost
+        finished = [(float(self.ep_return[i]), float(self.ep_cost[i])) for i in np.flatnonzero(done)]
+        self.ep_return[done] = 0.0
+        self.ep_cost[done] = 0.0
+        self.obs, self.x, self.specs = res.obs.copy(), res.state.copy(), res.specs
+        self.true_d = res.disturbance.copy()
+        self.fresh = done.copy()
         self.u_prev = u.copy()
         self.k += 1
         return VecStep(
             u=u,
             stored=stored,
             logp=action.log_prob(stored),
-            reward=reward,
-            cost=cost,
-            terminated=term,
-            truncated=trunc,
+            reward=res.reward.copy(),
+            cost=res.cost.copy(),
+            terminated=res.terminated.astype(np.float64),
+            truncated=res.truncated.astype(np.float64),
             intervened=intervened,
             infeasible=infeasible,
             fallbacks=fallbacks,
             dob_errors=dob_errors,
-            transitions=(x0, u.copy(), x1),
-            final_obs=final_obs,
+            transitions=(x0, u.copy(), res.final_state.copy()),
+            final_obs=res.final_obs.copy(),
             finished=finished,
         )
 
@@ -491,10 +515,9 @@ class Trainer:
                         )
                         res_losses.append(self.residual.update(batch))
             boot_r, boot_c = np.zeros(n), np.zeros(n)
-            ended = [i for i in vs.final_obs if not vs.terminated[i]]
-            if ended:
-                vr, vc = self.agent.values(np.stack([vs.final_obs[i] for i in ended]))
-                boot_r[ended], boot_c[ended] = vr, vc
+            ended = np.flatnonzero(vs.truncated > 0)  # time limit: bootstrap from V(final obs)
+            if ended.size:
+                boot_r[ended], boot_c[ended] = self.agent.values(vs.final_obs[ended])
             # line 8: store the transition with the filtered action
             self.buffer.add(
                 act.obs, vs.stored, vs.logp, vs.reward, vs.cost, act.value_r, act.value_c,
@@ -596,7 +619,7 @@ class Trainer:
 
     def close(self) -> None:
         """Close the environments (and their worker processes)."""
-        self.pool.close()
+        self.envs.close()
 
 
 # -- run directory: files, resume, curve ------------------------------------------------------------
