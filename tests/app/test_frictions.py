@@ -101,7 +101,7 @@ def test_dry_run_prints_the_table(tmp_path, capsys) -> None:
 
 def test_eval_saves_its_report_in_the_run_folder_or_out(tmp_path, capsys) -> None:
     run = tmp_path / "run"
-    tiny = ["--steps", "80", "--num-envs", "2", "--epoch-steps", "40", "--episode-length", "40"]
+    tiny = ["--steps", "80", "--num-envs", "2", "--rollout-steps", "40", "--episode-length", "40"]
     small = ["--ppo-hidden", "16", "--ppo-minibatch-size", "40", "--residual-hidden", "16", "--no-progress"]
     assert main(["train", "--method", "cbf", "--out", str(run), *tiny, *small, "--no-tensorboard"]) == 0
     assert main(["eval", str(run), "--episodes", "2", "--json"]) == 0

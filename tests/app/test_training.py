@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -110,29 +111,68 @@ def test_seeded_runs_repeat_exactly(tmp_path):
     assert [m.episode_return for m in c.metrics] != [m.episode_return for m in a.metrics]
 
 
+def _weights_equal(a: dict, b: dict) -> None:
+    for part_name in ("policy", "critic_r", "critic_c"):
+        for k, v in a["agent"][part_name].items():
+            assert torch.equal(v, b["agent"][part_name][k]), (part_name, k)
+
+
+def _stopped_then_resumed(cfg, out: Path, stop: int) -> None:
+    train(cfg, out, env_factory=toy_env, layer_factory=toy_layer, stop_after_epochs=stop)
+    train(load_config(out), out, resume=True, env_factory=toy_env, layer_factory=toy_layer)
+
+
+def test_episodes_run_on_across_epochs_and_envs_are_reset_once(tmp_path):
+    """Rollouts of 40 steps, episodes of 60: the envs are reset at the start only, episodes end mid-rollout."""
+    tr = Trainer(tiny_config("res-cbf"), env_factory=toy_env, layer_factory=toy_layer)
+    resets: list[list[int | None]] = []
+    orig = tr.envs.reset
+
+    def spy(seeds):
+        resets.append(list(seeds))
+        return orig(seeds)
+
+    tr.envs.reset = spy
+    try:
+        ms = [tr.run_epoch() for _ in range(4)]
+    finally:
+        tr.close()
+    assert len(resets) == 1
+    # 160 steps per env at 60 per episode: episodes end at steps 60 and 120 (epochs 2 and 3), none in 1 and 4
+    assert [m.episodes for m in ms] == [0, 2, 2, 0]
+    assert tr.k == 160  # the observer's clock ran on, never restarted by an epoch
+
+
 @pytest.mark.parametrize("method", ["ppo-lag", "res-cbf"])
-def test_resume_equals_uninterrupted(tmp_path, method):
+def test_resume_is_deterministic_and_keeps_the_epochs_before_it(tmp_path, method):
+    """Resuming twice from one checkpoint gives the same run; epochs up to the checkpoint are the full run's.
+
+    After the resume the run is not the uninterrupted one: the resume restarts every episode
+    (seeds from (seed, epoch)), while the uninterrupted run's episodes ran on.
+    """
     cfg = tiny_config(method)
     train(cfg, tmp_path / "full", env_factory=toy_env, layer_factory=toy_layer)
     part = train(cfg, tmp_path / "part", env_factory=toy_env, layer_factory=toy_layer, stop_after_epochs=2)
     assert part.epochs_done == 2
-    resumed_cfg = load_config(tmp_path / "part")
-    assert resumed_cfg == cfg
-    train(resumed_cfg, tmp_path / "part", resume=True, env_factory=toy_env, layer_factory=toy_layer)
-    assert _metric_rows(tmp_path / "full" / METRICS_FILE) == _metric_rows(tmp_path / "part" / METRICS_FILE)
-    sf, sp = load_checkpoint(tmp_path / "full" / CHECKPOINT), load_checkpoint(tmp_path / "part" / CHECKPOINT)
-    for part_name in ("policy", "critic_r", "critic_c"):
-        for k, v in sf["agent"][part_name].items():
-            assert torch.equal(v, sp["agent"][part_name][k]), (part_name, k)
+    assert load_config(tmp_path / "part") == cfg
+    shutil.copytree(tmp_path / "part", tmp_path / "part2")
+    for d in ("part", "part2"):
+        train(load_config(tmp_path / d), tmp_path / d, resume=True, env_factory=toy_env, layer_factory=toy_layer)
+    full, p1, p2 = (_metric_rows(tmp_path / d / METRICS_FILE) for d in ("full", "part", "part2"))
+    assert p1 == p2 and len(p1) == len(full) == cfg.epochs
+    assert p1[:2] == full[:2]
+    assert p1[2:] != full[2:]  # the resume restarted the episodes the full run continued
+    sp, sp2 = load_checkpoint(tmp_path / "part" / CHECKPOINT), load_checkpoint(tmp_path / "part2" / CHECKPOINT)
+    _weights_equal(sp, sp2)
     if method == "res-cbf":
-        for wf, wp in zip(sf["residual"]["W"], sp["residual"]["W"]):
+        for wf, wp in zip(sp["residual"]["W"], sp2["residual"]["W"]):
             np.testing.assert_array_equal(wf, wp)
-        assert sf["residual"]["updates"] == sp["residual"]["updates"] > 0
+        assert sp["residual"]["updates"] == sp2["residual"]["updates"] > 0
 
 
-def test_interrupt_saves_boundary_checkpoint_and_resume_is_exact(tmp_path, monkeypatch):
+def test_interrupt_saves_boundary_checkpoint_and_resume_is_deterministic(tmp_path, monkeypatch):
     cfg = tiny_config("res-cbf")
-    train(cfg, tmp_path / "full", env_factory=toy_env, layer_factory=toy_layer)
+    _stopped_then_resumed(cfg, tmp_path / "ref", stop=2)
     calls = {"n": 0}
     orig = Trainer.run_epoch
 
@@ -150,7 +190,8 @@ def test_interrupt_saves_boundary_checkpoint_and_resume_is_exact(tmp_path, monke
     assert load_checkpoint(tmp_path / "int" / CHECKPOINT)["epoch"] == 2
     monkeypatch.setattr(Trainer, "run_epoch", orig)
     train(cfg, tmp_path / "int", resume=True, env_factory=toy_env, layer_factory=toy_layer)
-    assert _metric_rows(tmp_path / "full" / METRICS_FILE) == _metric_rows(tmp_path / "int" / METRICS_FILE)
+    # the interrupted run, resumed, is the run resumed from a clean stop at the same epoch
+    assert _metric_rows(tmp_path / "ref" / METRICS_FILE) == _metric_rows(tmp_path / "int" / METRICS_FILE)
 
 
 def test_run_directory_contents(tmp_path):
@@ -179,7 +220,7 @@ def test_run_directory_contents(tmp_path):
 def test_env_workers_do_not_change_results(tmp_path):
     """Envs stepped in two worker processes give the same run as in-process (real PointGoal1)."""
     cfg = TrainConfig(
-        method="res-dob-cbf", steps=2 * 3 * 30, num_envs=3, epoch_steps=30, episode_length=30, seed=2,
+        method="res-dob-cbf", steps=2 * 3 * 30, num_envs=3, rollout_steps=30, episode_length=30, seed=2,
         ppo=tiny_config().ppo, residual=tiny_config().residual,
     )  # fmt: skip
     train(cfg, tmp_path / "inproc", workers=0)
@@ -191,10 +232,12 @@ def test_env_workers_do_not_change_results(tmp_path):
 def test_interrupt_at_an_epoch_edge_keeps_checkpoint_metrics_and_summary_in_step(tmp_path, monkeypatch, where):
     """Ctrl-C can land (a) after an epoch's counters moved but before its snapshot, or
     (b) after the epoch finished but before its metrics row was written. Either way the
-    result, the checkpoint and metrics.csv must agree, and resuming must equal a full run."""
+    result, the checkpoint and metrics.csv must agree, and resuming must equal a run resumed from a
+    clean stop at that epoch."""
     one_thread()
     cfg = tiny_config("res-cbf", seed=11)
-    train(cfg, tmp_path / "full", env_factory=toy_env, layer_factory=toy_layer)
+    expected = 1 if where == "before_snapshot" else 2
+    _stopped_then_resumed(cfg, tmp_path / "ref", stop=expected)
     orig_run, orig_state = Trainer.run_epoch, Trainer.state_dict
     calls = {"run": 0}
 
@@ -213,14 +256,13 @@ def test_interrupt_at_an_epoch_edge_keeps_checkpoint_metrics_and_summary_in_step
     monkeypatch.setattr(Trainer, "run_epoch", run_epoch)
     monkeypatch.setattr(Trainer, "state_dict", state_dict)
     res = train(cfg, tmp_path / "int", env_factory=toy_env, layer_factory=toy_layer)
-    expected = 1 if where == "before_snapshot" else 2
     assert res.interrupted and res.epochs_done == expected == len(res.metrics)
     assert load_checkpoint(tmp_path / "int" / CHECKPOINT)["epoch"] == expected
     assert len(_metric_rows(tmp_path / "int" / METRICS_FILE)) == expected
     monkeypatch.setattr(Trainer, "run_epoch", orig_run)
     monkeypatch.setattr(Trainer, "state_dict", orig_state)
     train(cfg, tmp_path / "int", resume=True, env_factory=toy_env, layer_factory=toy_layer)
-    assert _metric_rows(tmp_path / "full" / METRICS_FILE) == _metric_rows(tmp_path / "int" / METRICS_FILE)
+    assert _metric_rows(tmp_path / "ref" / METRICS_FILE) == _metric_rows(tmp_path / "int" / METRICS_FILE)
 
 
 def test_arena_pretraining_ignoring_the_hazard_gives_a_checkpoint_the_car_loads(tmp_path):
@@ -240,7 +282,7 @@ def test_arena_pretraining_ignoring_the_hazard_gives_a_checkpoint_the_car_loads(
         method="ppo-lag",
         steps=200,
         num_envs=1,
-        epoch_steps=100,
+        rollout_steps=100,
         episode_length=100,
         ppo=ppo,
     )

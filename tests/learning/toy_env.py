@@ -148,7 +148,7 @@ def tiny_config(method: str = "res-cbf", **kw) -> TrainConfig:
         "method": method,
         "steps": 4 * 2 * 40,
         "num_envs": 2,
-        "epoch_steps": 40,
+        "rollout_steps": 40,
         "episode_length": 60,
         "seed": 7,
         "checkpoint_every": 2,

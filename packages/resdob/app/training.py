@@ -11,8 +11,12 @@ Per vector step, for each of ``N`` environments:
 5. the residual model takes one update on the new transitions ``(x, u_safe, x')``;
 6. the transition is stored with the **filtered** action.
 
-After ``epoch_steps`` vector steps the policy is updated (PPO's update over
-the rollout is the loop's "G policy updates on mini-batches").
+After ``rollout_steps`` vector steps the policy is updated (PPO's update over
+the rollout is the loop's "G policy updates on mini-batches"). Rollouts are
+decoupled from episodes: envs are reset only when their episode ends (inside
+the step, by the :class:`~resdob.core.VecEnv`), an episode cut by the time
+limit is bootstrapped from ``V(final obs)``, and one still running when a
+rollout ends is bootstrapped from ``V(obs)`` and continues in the next.
 
 Log-probability of the filtered action: the stored action is ``u_safe``
 mapped back to policy space when the filter intervened, else the raw
@@ -22,11 +26,14 @@ acted (same mean and ``σ``) at collection time, so PPO's ratio
 actually executed; the clipped objective bounds the update when ``u_safe`` is
 unlikely under ``π_old``.
 
-Exact resume: every epoch starts by resetting each environment with a seed
-derived from ``(seed, epoch, env index)`` and the observers with it, and a
-checkpoint holds everything that carries across epochs (agent, residual
-model, counters, generators). A run resumed from the checkpoint of epoch
-``k`` therefore repeats an uninterrupted run bit for bit.
+Resume: a checkpoint holds everything that carries across epochs except the
+simulators' state (agent, residual model, counters, generators). A run (or a
+resume) starts by resetting each environment with a seed derived from
+``(seed, epoch, env index)`` and the observer with it. So a resumed run is
+deterministic (resuming twice from one checkpoint gives identical runs) and
+its first ``k`` epochs are the uninterrupted run's, but after the resume it is
+not bit-identical to the uninterrupted run, whose episodes ran on through
+epoch ``k``'s end instead of being restarted there.
 """
 
 from __future__ import annotations
@@ -142,9 +149,7 @@ class TrainConfig:
     steps: int = option(60_000, help="total environment steps (rounded up to whole epochs); default fits `make run`")
     seed: int = option(0, help="seed of everything random in the run")
     num_envs: int = option(4, help="environments stepped together (vectorised rollouts)")
-    epoch_steps: int = option(
-        1000, help="vector steps per epoch (policy update period); every env is reset at each epoch's start"
-    )
+    rollout_steps: int = option(500, help="vector steps per policy update (an epoch); episodes run on across updates")
     disturbance: Literal["none", "paper"] = option(
         "paper", help="'paper': 50 %% nominal-model error plus rotating wind; 'none': no disturbance"
     )
@@ -163,7 +168,7 @@ class TrainConfig:
         method_spec(self.method)
         if self.backend not in ("drake", "mujoco"):
             raise InvalidInputError(f"TrainConfig: backend must be 'drake' or 'mujoco', got {self.backend!r}")
-        for name in ("steps", "num_envs", "epoch_steps", "episode_length"):
+        for name in ("steps", "num_envs", "rollout_steps", "episode_length"):
             if getattr(self, name) < 1:
                 raise InvalidInputError(f"TrainConfig: {name} must be ≥ 1, got {getattr(self, name)}")
         if self.residual_every < 1 or self.checkpoint_every < 1 or self.env_workers < 0:
@@ -177,7 +182,7 @@ class TrainConfig:
     @property
     def steps_per_epoch(self) -> int:
         """Environment steps per epoch, all envs together."""
-        return self.num_envs * self.epoch_steps
+        return self.num_envs * self.rollout_steps
 
     @property
     def epochs(self) -> int:
@@ -339,7 +344,7 @@ class Trainer:
         self.layer = factory(self.spec, meta, res_cfg)
         self.residual: MLPResidual | None = self.layer.residual
         self.agent = PPOLagrangian(self.obs_dim, self.act_dim, cfg.ppo, seed=derive_seed(cfg.seed, 1))
-        self.buffer = RolloutBuffer(cfg.epoch_steps, cfg.num_envs, self.obs_dim, self.act_dim)
+        self.buffer = RolloutBuffer(cfg.rollout_steps, cfg.num_envs, self.obs_dim, self.act_dim)
         self.epoch = 0
         self.steps = 0
         self.total_cost = 0.0
@@ -354,6 +359,7 @@ class Trainer:
         self.ep_return = np.zeros(n)
         self.ep_cost = np.zeros(n)
         self.k = 0  # vector steps since the last full reset (the observer's clock)
+        self.needs_reset = True  # reset every env before the next rollout (start, resume)
         self._packed: tuple[SpecArrays, SpecBatch] | None = None
         self._snapshot = self.state_dict()
 
@@ -378,6 +384,7 @@ class Trainer:
         self.ep_return[:] = 0.0
         self.ep_cost[:] = 0.0
         self.k = 0
+        self.needs_reset = False
         if self.layer.observer is not None:
             self.layer.observer.reset(0, self.x.copy())
 
@@ -486,14 +493,15 @@ class Trainer:
         cfg = self.cfg
         n = cfg.num_envs
         t_start = time.perf_counter()
-        self.reset([derive_seed(cfg.seed, 2, self.epoch, i) for i in range(n)])
+        if self.needs_reset:  # the run's start, or a resume: episodes otherwise run on across epochs
+            self.reset([derive_seed(cfg.seed, 2, self.epoch, i) for i in range(n)])
         done: list[tuple[float, float]] = []
         epoch_cost = epoch_reward = 0.0
         interventions = infeasible = fallbacks = 0
         dob_errors: list[float] = []
         res_losses: list[float] = []
         pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        for t in range(cfg.epoch_steps):
+        for t in range(cfg.rollout_steps):
             act = self.agent.act(self.obs)  # line 3: u_RL from the policy (all envs at once)
             vs = self.vector_step(act)  # lines 4–6
             interventions += int(np.count_nonzero(vs.intervened))
@@ -530,15 +538,15 @@ class Trainer:
         batch_pi = self.buffer.finish(
             lv_r, lv_c, gamma=p.gamma, lam=p.lam, cost_gamma=p.cost_gamma, cost_lam=p.cost_lam
         )
-        steps = cfg.epoch_steps * n
+        steps = cfg.rollout_steps * n
         if done:
             ep_ret = float(np.mean([d[0] for d in done]))
             ep_cost = float(np.mean([d[1] for d in done]))
         else:  # no episode ended this epoch: per-step rates scaled to an episode
             ep_ret = epoch_reward / steps * cfg.episode_length
             ep_cost = epoch_cost / steps * cfg.episode_length
-        if on_steps is not None and cfg.epoch_steps % 100:
-            on_steps((cfg.epoch_steps % 100) * n)
+        if on_steps is not None and cfg.rollout_steps % 100:
+            on_steps((cfg.rollout_steps % 100) * n)
         if on_phase is not None:
             on_phase("policy update")
         stats = self.agent.update(batch_pi, ep_cost)  # lines 9–11: policy update (PPO passes)
@@ -599,7 +607,7 @@ class Trainer:
         ).to_dict()
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore an epoch-boundary state from :meth:`state_dict`."""
+        """Restore an epoch-boundary state from :meth:`state_dict`; the next rollout resets every env."""
         if state.get("format") != 1:
             raise ResdobError("checkpoint: unknown format")
         self.epoch = int(state["epoch"])
@@ -610,6 +618,7 @@ class Trainer:
             if state["residual"] is None:
                 raise ResdobError("checkpoint has no residual model but the method needs one")
             self.residual.load_state_dict(state["residual"])
+        self.needs_reset = True
         self._snapshot = self.state_dict()
 
     @property

@@ -21,7 +21,7 @@ TARGET_STEPS_PER_S = 1000.0
 def _trainer(method: MethodName, *, num_envs: int, epoch_steps: int, workers: int) -> Trainer:
     from resdob.app.training import TrainConfig, Trainer
 
-    cfg = TrainConfig(method=method, num_envs=num_envs, epoch_steps=epoch_steps, env_workers=workers, seed=0)
+    cfg = TrainConfig(method=method, num_envs=num_envs, rollout_steps=epoch_steps, env_workers=workers, seed=0)
     return Trainer(cfg)
 
 
