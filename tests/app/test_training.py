@@ -164,6 +164,18 @@ def test_resume_is_deterministic_and_keeps_the_epochs_before_it(tmp_path, method
     assert p1[2:] != full[2:]  # the resume restarted the episodes the full run continued
     sp, sp2 = load_checkpoint(tmp_path / "part" / CHECKPOINT), load_checkpoint(tmp_path / "part2" / CHECKPOINT)
     _weights_equal(sp, sp2)
+    # the reward and cost scalers' statistics are part of the checkpoint and come back on resume
+    mid = load_checkpoint(tmp_path / "part" / "epoch_00002.pt")
+    assert mid["agent"]["reward_scaler"]["rms"]["count"] == pytest.approx(2 * 2 * 40, abs=1e-3)
+    tr = Trainer(cfg, env_factory=toy_env, layer_factory=toy_layer)
+    try:
+        tr.load_state_dict(mid)
+        assert tr.agent.reward_scaler.scale == pytest.approx(
+            float(np.sqrt(mid["agent"]["reward_scaler"]["rms"]["var"][0] + 1e-8))
+        )
+        assert tr.agent.reward_scaler.scale != 1.0
+    finally:
+        tr.close()
     if method == "res-cbf":
         for wf, wp in zip(sp["residual"]["W"], sp2["residual"]["W"]):
             np.testing.assert_array_equal(wf, wp)
@@ -266,7 +278,7 @@ def test_interrupt_at_an_epoch_edge_keeps_checkpoint_metrics_and_summary_in_step
 
 
 def test_arena_pretraining_ignoring_the_hazard_gives_a_checkpoint_the_car_loads(tmp_path):
-    """`resdob train --robot f110 --task arena --method ppo-lag --ppo-lagrange-fixed`: λ stays 0, and
+    """`resdob train --robot f110 --task arena --method ppo-lag --ppo-lagrange-fixed`: λ stays at λ₀, and
     resdob.hil loads the checkpoint with the training's action map and control period."""
     import dataclasses
 
@@ -287,7 +299,9 @@ def test_arena_pretraining_ignoring_the_hazard_gives_a_checkpoint_the_car_loads(
         ppo=ppo,
     )
     res = train(cfg, tmp_path)
-    assert [m.multiplier for m in res.metrics] == [0.0, 0.0]  # cost limit 0 would have raised λ had it moved
+    lam0 = cfg.ppo.lagrange.init
+    assert lam0 == 0.001  # OmniSafe's λ₀: the cost term weighs 0.001/1.001 of the advantage
+    assert [m.multiplier for m in res.metrics] == [lam0, lam0]  # cost limit 0 would have raised λ had it moved
     state = load_checkpoint(tmp_path / CHECKPOINT)
     io = state["policy_io"]
     assert io["obs_dim"] == arena.OBS_DIM and io["act_dim"] == 2 and io["control_dt_s"] == 0.02

@@ -33,7 +33,7 @@ def test_action_map_from_arrays_matches_model_and_clips():
 
 
 def test_fixed_multiplier_holds_its_value():
-    m = LagrangeMultiplier(LagrangeConfig(fixed=True, cost_limit=1.0))
+    m = LagrangeMultiplier(LagrangeConfig(fixed=True, init=0.0, cost_limit=1.0))
     assert m.update(100.0) == 0.0 and m.value == 0.0
     free = LagrangeMultiplier(LagrangeConfig(cost_limit=1.0))
     assert free.update(100.0) > 0

@@ -17,7 +17,11 @@ CFG = PPOLagConfig(
     policy_lr=3e-3,
     critic_lr=3e-3,
     target_kl=0.05,
-    lagrange=LagrangeConfig(cost_limit=25.0, lr=0.05),
+    # λ* = 2 is the multiplier of the raw advantages, which the combined rule keeps in scale
+    # (standardising A_r alone rescales λ* by 1/std(A_r)); the rule that steps λ by the excess
+    # is the one whose sign properties the tests below state.
+    separate_advantages=False,
+    lagrange=LagrangeConfig(cost_limit=25.0, lr=0.05, method="gradient", init=0.0),
 )
 EPOCHS = 90
 
@@ -78,3 +82,25 @@ def test_act_shapes_and_input_validation():
         agent.act(np.full((1, 3), np.nan))
     with pytest.raises(InvalidInputError):
         PPOLagConfig(gamma=1.5)
+
+
+def test_defaults_are_float32_with_small_heads_and_the_fused_update_fits_the_critics():
+    from resdob.learning import RolloutBatch
+
+    agent = PPOLagrangian(3, 2, PPOLagConfig(hidden=(16,)), seed=0)
+    assert all(p.dtype == torch.float32 for p in agent.policy.parameters())
+    out = agent.act(np.random.default_rng(0).normal(size=(64, 3)))
+    assert out.action.dtype == np.float64 and np.abs(out.value_r).max() < 0.1  # gain-0.01 critic heads
+    rng = np.random.default_rng(1)
+    obs = rng.normal(size=(256, 3))
+    batch = RolloutBatch(
+        obs=obs, act=rng.normal(size=(256, 2)) * 0.1, logp=np.full(256, -1.0),
+        adv_r=rng.normal(size=256), adv_c=rng.normal(size=256),
+        ret_r=obs[:, 0] + 1.0, ret_c=np.abs(obs[:, 1]),
+    )  # fmt: skip
+    first = agent.update(batch, 10.0)
+    for _ in range(5):
+        last = agent.update(batch, 10.0)
+    assert last["value_loss_r"] < 0.5 * first["value_loss_r"]
+    assert last["value_loss_c"] < first["value_loss_c"]
+    assert agent.multiplier.value == 0.0  # cost 10 is under the limit 25: Adam takes λ₀ = 0.001 down to 0

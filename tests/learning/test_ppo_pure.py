@@ -125,14 +125,14 @@ def test_lagrange_step_hand_values_and_projection():
 
 
 def test_multiplier_rises_while_over_limit_and_falls_after():
-    lm = LagrangeMultiplier(LagrangeConfig(cost_limit=25.0, lr=0.01))
+    lm = LagrangeMultiplier(LagrangeConfig(cost_limit=25.0, lr=0.01, method="gradient", init=0.0))
     assert lm.config.cost_limit == 25.0 and LagrangeConfig().cost_limit == 25.0
     over = [lm.update(c) for c in (60.0, 50.0, 40.0, 30.0)]
     assert all(b > a for a, b in zip([0.0, *over], over))
     under = [lm.update(c) for c in (10.0, 5.0, 0.0)]
     assert all(b < a for a, b in zip([over[-1], *under], under))
     state = lm.state_dict()
-    other = LagrangeMultiplier(LagrangeConfig(cost_limit=25.0, lr=0.01))
+    other = LagrangeMultiplier(LagrangeConfig(cost_limit=25.0, lr=0.01, method="gradient"))
     other.load_state_dict(state)
     assert other.value == lm.value
 

@@ -526,9 +526,10 @@ class Trainer:
             ended = np.flatnonzero(vs.truncated > 0)  # time limit: bootstrap from V(final obs)
             if ended.size:
                 boot_r[ended], boot_c[ended] = self.agent.values(vs.final_obs[ended])
-            # line 8: store the transition with the filtered action
+            # line 8: store the transition with the filtered action (reward and cost as the critics learn them)
+            r_s, c_s = self.agent.scale(vs.reward, vs.cost, np.maximum(vs.terminated, vs.truncated))
             self.buffer.add(
-                act.obs, vs.stored, vs.logp, vs.reward, vs.cost, act.value_r, act.value_c,
+                act.obs, vs.stored, vs.logp, r_s, c_s, act.value_r, act.value_c,
                 vs.terminated, vs.truncated, boot_r, boot_c,
             )  # fmt: skip
             if on_steps is not None and (t + 1) % 100 == 0:

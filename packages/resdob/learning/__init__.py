@@ -11,7 +11,15 @@ from resdob.learning.action_map import ActionMap
 from resdob.learning.agent import Action, PPOLagConfig, PPOLagrangian
 from resdob.learning.buffer import RolloutBatch, RolloutBuffer
 from resdob.learning.checkpoint import CHECKPOINT_FORMAT, PolicyIO, load_checkpoint, save_checkpoint
-from resdob.learning.lagrange import LagrangeConfig, LagrangeMultiplier, lagrange_step
+from resdob.learning.lagrange import (
+    AdamState,
+    LagrangeConfig,
+    LagrangeMultiplier,
+    PIDState,
+    adam_lagrange_step,
+    lagrange_step,
+    pid_lagrange_step,
+)
 from resdob.learning.networks import Critic, GaussianPolicy, RunningMeanStd
 from resdob.learning.ppo import (
     approx_kl,
@@ -34,11 +42,13 @@ __all__ = [
     "CHECKPOINT_FORMAT",
     "Action",
     "ActionMap",
+    "AdamState",
     "Critic",
     "GaussianPolicy",
     "LagrangeConfig",
     "LagrangeMultiplier",
     "MLPResidual",
+    "PIDState",
     "PPOLagConfig",
     "PPOLagrangian",
     "PolicyIO",
@@ -46,6 +56,7 @@ __all__ = [
     "RolloutBatch",
     "RolloutBuffer",
     "RunningMeanStd",
+    "adam_lagrange_step",
     "approx_kl",
     "clipped_surrogate_loss",
     "gae",
@@ -55,6 +66,7 @@ __all__ = [
     "normalise",
     "observed_derivative",
     "penalised_advantage",
+    "pid_lagrange_step",
     "residual_target",
     "save_checkpoint",
     "value_loss",

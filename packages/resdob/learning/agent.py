@@ -20,13 +20,14 @@ import torch
 from resdob.core import FloatArray, InvalidInputError, option
 from resdob.learning.buffer import RolloutBatch
 from resdob.learning.lagrange import LagrangeConfig, LagrangeMultiplier
-from resdob.learning.networks import Critic, GaussianPolicy, RunningMeanStd
+from resdob.learning.networks import Critic, GaussianPolicy, ReturnScaler, RunningMeanStd
 from resdob.learning.ppo import (
     approx_kl,
     clipped_surrogate_loss,
+    gaussian_entropy_t,
     gaussian_log_prob,
-    normalise,
-    penalised_advantage,
+    gaussian_log_prob_t,
+    lagrangian_advantage,
     value_loss,
 )
 
@@ -44,12 +45,24 @@ class PPOLagConfig:
     policy_lr: float = option(3e-4, help="policy Adam learning rate")
     critic_lr: float = option(1e-3, help="critics' Adam learning rate")
     update_epochs: int = option(10, help="passes over each rollout per update")
-    minibatch_size: int = option(256, help="rows per gradient step")
+    minibatch_size: int = option(64, help="rows per gradient step")
     target_kl: float = option(0.02, help="stop an update's passes once the approximate KL exceeds this")
     max_grad_norm: float = option(0.5, help="gradient-norm clip for policy and critics")
     init_log_std: float = option(-0.5, help="initial log standard deviation of the Gaussian policy")
     entropy_coef: float = option(0.0, help="entropy bonus weight")
     normalise_obs: bool = option(True, help="normalise observations with running mean/std")
+    separate_advantages: bool = option(
+        True, help="standardise A_r and centre A_c before combining (OmniSafe); off: normalise A_r − λ·A_c once"
+    )
+    scale_rewards: bool = option(
+        True, help="divide reward and cost by the running std of their discounted returns (stored, not reported)"
+    )
+    float32: bool = option(True, help="float32 networks (off: float64)")
+    critic_init_gain: float = option(0.01, help="initial weight gain of the critics' output layers")
+    fused_update: bool = option(
+        True, help="one backward of policy + value_coef·critic losses and one clipped step per minibatch"
+    )
+    value_coef: float = option(0.5, help="weight of the critics' loss in the fused update")
     lagrange: LagrangeConfig = option(factory=LagrangeConfig, help="Lagrange multiplier settings")
 
     def __post_init__(self) -> None:
@@ -58,7 +71,7 @@ class PPOLagConfig:
         for name in ("gamma", "lam", "cost_gamma", "cost_lam"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise InvalidInputError(f"PPOLagConfig: {name} must lie in [0, 1]")
-        positive = ("clip", "policy_lr", "critic_lr", "target_kl", "max_grad_norm")
+        positive = ("clip", "policy_lr", "critic_lr", "target_kl", "max_grad_norm", "critic_init_gain", "value_coef")
         if any(not (math.isfinite(getattr(self, k)) and getattr(self, k) > 0) for k in positive):
             raise InvalidInputError(f"PPOLagConfig: {', '.join(positive)} must be finite and > 0")
         if self.update_epochs < 1 or self.minibatch_size < 1:
@@ -109,17 +122,21 @@ class PPOLagrangian:
             raise InvalidInputError(f"PPOLagrangian: obs_dim and act_dim must be ≥ 1, got {obs_dim}, {act_dim}")
         self.config = cfg = config or PPOLagConfig()
         self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.dtype = torch.float32 if cfg.float32 else torch.float64
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            self.policy = GaussianPolicy(obs_dim, act_dim, cfg.hidden, cfg.init_log_std).double()
-            self.critic_r = Critic(obs_dim, cfg.hidden).double()
-            self.critic_c = Critic(obs_dim, cfg.hidden).double()
+            self.policy = GaussianPolicy(obs_dim, act_dim, cfg.hidden, cfg.init_log_std).to(self.dtype)
+            self.critic_r = Critic(obs_dim, cfg.hidden, out_gain=cfg.critic_init_gain).to(self.dtype)
+            self.critic_c = Critic(obs_dim, cfg.hidden, out_gain=cfg.critic_init_gain).to(self.dtype)
         self.policy_opt = torch.optim.Adam(self.policy.parameters(), lr=cfg.policy_lr)
         self.critic_opt = torch.optim.Adam([*self.critic_r.parameters(), *self.critic_c.parameters()], lr=cfg.critic_lr)
         self.obs_rms = RunningMeanStd(obs_dim)
+        self.reward_scaler = ReturnScaler(cfg.gamma)
+        self.cost_scaler = ReturnScaler(cfg.cost_gamma)
         self.multiplier = LagrangeMultiplier(cfg.lagrange)
         self.rng = np.random.default_rng(seed)
         self.updates = 0
+        self._params = [*self.policy.parameters(), *self.critic_r.parameters(), *self.critic_c.parameters()]
 
     # -- acting -------------------------------------------------------------------------------
     def normalise(self, obs: FloatArray, *, update: bool = False) -> FloatArray:
@@ -139,9 +156,9 @@ class PPOLagrangian:
     def act(self, obs: FloatArray, *, deterministic: bool = False, update_stats: bool = True) -> Action:
         """Sample actions for a batch of raw observations (``deterministic``: the mean)."""
         z = self.normalise(obs, update=update_stats and not deterministic)
-        t = torch.from_numpy(z)
-        mean = self.policy.mean(t).numpy()
-        log_std = self.policy.log_std.detach().numpy().copy()
+        t = self._tensor(z)
+        mean = self.policy.mean(t).numpy().astype(np.float64)
+        log_std = self.policy.log_std.detach().numpy().astype(np.float64)
         if deterministic:
             a = mean.copy()
         else:
@@ -152,15 +169,27 @@ class PPOLagrangian:
             mean=mean,
             log_std=log_std,
             logp=gaussian_log_prob(a, mean, log_std),
-            value_r=self.critic_r(t).numpy(),
-            value_c=self.critic_c(t).numpy(),
+            value_r=self.critic_r(t).numpy().astype(np.float64),
+            value_c=self.critic_c(t).numpy().astype(np.float64),
         )
+
+    def _tensor(self, x: FloatArray) -> torch.Tensor:
+        return torch.from_numpy(np.asarray(x, dtype=np.float32 if self.config.float32 else np.float64))
 
     @torch.no_grad()
     def values(self, obs: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``(V_r, V_c)`` of raw observations, without touching the statistics (for bootstrapping)."""
-        t = torch.from_numpy(self.normalise(obs))
-        return self.critic_r(t).numpy(), self.critic_c(t).numpy()
+        t = self._tensor(self.normalise(obs))
+        return self.critic_r(t).numpy().astype(np.float64), self.critic_c(t).numpy().astype(np.float64)
+
+    def scale(self, reward: FloatArray, cost: FloatArray, done: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Reward and cost as the critics learn them (:class:`ReturnScaler`; unchanged with ``scale_rewards`` off).
+
+        Call once per vector step, in order: the scalers track each env's discounted return.
+        """
+        if not self.config.scale_rewards:
+            return np.asarray(reward, dtype=np.float64), np.asarray(cost, dtype=np.float64)
+        return self.reward_scaler(reward, done), self.cost_scaler(cost, done)
 
     # -- learning -----------------------------------------------------------------------------
     def update(self, batch: RolloutBatch, episode_cost: float) -> dict[str, float]:
@@ -172,50 +201,78 @@ class PPOLagrangian:
         """
         cfg = self.config
         lam = self.multiplier.update(episode_cost)
-        adv = normalise(penalised_advantage(batch.adv_r, batch.adv_c, lam))
-        obs = torch.from_numpy(batch.obs)
-        act = torch.from_numpy(batch.act)
-        logp_old = torch.from_numpy(batch.logp)
-        adv_t = torch.from_numpy(adv)
-        ret_r, ret_c = torch.from_numpy(batch.ret_r), torch.from_numpy(batch.ret_c)
+        adv = lagrangian_advantage(batch.adv_r, batch.adv_c, lam, separate=cfg.separate_advantages)
+        obs, act = self._tensor(batch.obs), self._tensor(batch.act)
+        logp_old, adv_t = self._tensor(batch.logp), self._tensor(adv)
+        ret_r, ret_c = self._tensor(batch.ret_r), self._tensor(batch.ret_c)
         n = len(batch)
         mb = min(cfg.minibatch_size, n)
         stats = {"policy_loss": 0.0, "value_loss_r": 0.0, "value_loss_c": 0.0, "approx_kl": 0.0}
+        step = self._fused_step if cfg.fused_update else self._separate_steps
         passes = 0
         for _ in range(cfg.update_epochs):
             with torch.no_grad():
-                kl = approx_kl(self.policy.log_prob(obs, act), logp_old)
+                kl = approx_kl(self._log_prob(obs, act), logp_old)
             if kl > cfg.target_kl:
                 break
             order = self.rng.permutation(n)
             for start in range(0, n - mb + 1, mb):
                 idx = torch.from_numpy(order[start : start + mb])
-                dist = self.policy.distribution(obs[idx])
-                logp = dist.log_prob(act[idx]).sum(-1)
-                loss_pi = clipped_surrogate_loss(logp, logp_old[idx], adv_t[idx], cfg.clip)
-                if cfg.entropy_coef > 0:
-                    loss_pi = loss_pi - cfg.entropy_coef * dist.entropy().sum(-1).mean()
-                self.policy_opt.zero_grad()
-                loss_pi.backward()
-                torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
-                self.policy_opt.step()
-                loss_vr = value_loss(self.critic_r(obs[idx]), ret_r[idx])
-                loss_vc = value_loss(self.critic_c(obs[idx]), ret_c[idx])
-                self.critic_opt.zero_grad()
-                (loss_vr + loss_vc).backward()
-                torch.nn.utils.clip_grad_norm_(
-                    [*self.critic_r.parameters(), *self.critic_c.parameters()], cfg.max_grad_norm
-                )
-                self.critic_opt.step()
-                stats["policy_loss"] = float(loss_pi.detach())
-                stats["value_loss_r"] = float(loss_vr.detach())
-                stats["value_loss_c"] = float(loss_vc.detach())
+                losses = step(obs[idx], act[idx], logp_old[idx], adv_t[idx], ret_r[idx], ret_c[idx])
+                stats["policy_loss"], stats["value_loss_r"], stats["value_loss_c"] = losses
             passes += 1
         with torch.no_grad():
-            stats["approx_kl"] = approx_kl(self.policy.log_prob(obs, act), logp_old)
-            stats["entropy"] = float(self.policy.distribution(obs[:1]).entropy().sum())
+            stats["approx_kl"] = approx_kl(self._log_prob(obs, act), logp_old)
+            stats["entropy"] = float(gaussian_entropy_t(self.policy.log_std))
         self.updates += 1
         return {**stats, "multiplier": lam, "passes": float(passes)}
+
+    def _log_prob(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        return gaussian_log_prob_t(act, self.policy.mean(obs), self.policy.log_std)
+
+    def _fused_step(
+        self, obs: torch.Tensor, act: torch.Tensor, logp_old: torch.Tensor, adv: torch.Tensor,
+        ret_r: torch.Tensor, ret_c: torch.Tensor,
+    ) -> tuple[float, float, float]:  # fmt: skip
+        """One minibatch: one backward of the combined loss, one clip over all parameters, both Adams step."""
+        cfg = self.config
+        loss_pi = clipped_surrogate_loss(self._log_prob(obs, act), logp_old, adv, cfg.clip)
+        if cfg.entropy_coef > 0:
+            loss_pi = loss_pi - cfg.entropy_coef * gaussian_entropy_t(self.policy.log_std)
+        loss_vr = value_loss(self.critic_r(obs), ret_r)
+        loss_vc = value_loss(self.critic_c(obs), ret_c)
+        self.policy_opt.zero_grad()
+        self.critic_opt.zero_grad()
+        (loss_pi + cfg.value_coef * (loss_vr + loss_vc)).backward()
+        torch.nn.utils.clip_grad_norm_(self._params, cfg.max_grad_norm)
+        self.policy_opt.step()
+        self.critic_opt.step()
+        return float(loss_pi.detach()), float(loss_vr.detach()), float(loss_vc.detach())
+
+    def _separate_steps(
+        self, obs: torch.Tensor, act: torch.Tensor, logp_old: torch.Tensor, adv: torch.Tensor,
+        ret_r: torch.Tensor, ret_c: torch.Tensor,
+    ) -> tuple[float, float, float]:  # fmt: skip
+        """One minibatch the original way (kept for the ablation and the perf comparison).
+
+        A ``torch.distributions`` object, a policy step, then a separate critic step.
+        """
+        cfg = self.config
+        dist = self.policy.distribution(obs)
+        loss_pi = clipped_surrogate_loss(dist.log_prob(act).sum(-1), logp_old, adv, cfg.clip)
+        if cfg.entropy_coef > 0:
+            loss_pi = loss_pi - cfg.entropy_coef * dist.entropy().sum(-1).mean()
+        self.policy_opt.zero_grad()
+        loss_pi.backward()
+        torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
+        self.policy_opt.step()
+        loss_vr = value_loss(self.critic_r(obs), ret_r)
+        loss_vc = value_loss(self.critic_c(obs), ret_c)
+        self.critic_opt.zero_grad()
+        (loss_vr + loss_vc).backward()
+        torch.nn.utils.clip_grad_norm_([*self.critic_r.parameters(), *self.critic_c.parameters()], cfg.max_grad_norm)
+        self.critic_opt.step()
+        return float(loss_pi.detach()), float(loss_vr.detach()), float(loss_vc.detach())
 
     # -- checkpoints --------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
@@ -228,6 +285,8 @@ class PPOLagrangian:
                 "policy_opt": self.policy_opt.state_dict(),
                 "critic_opt": self.critic_opt.state_dict(),
                 "obs_rms": self.obs_rms.state_dict(),
+                "reward_scaler": self.reward_scaler.state_dict(),
+                "cost_scaler": self.cost_scaler.state_dict(),
                 "multiplier": self.multiplier.state_dict(),
                 "rng": self.rng.bit_generator.state,
                 "updates": self.updates,
@@ -242,6 +301,9 @@ class PPOLagrangian:
         self.policy_opt.load_state_dict(state["policy_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.obs_rms.load_state_dict(state["obs_rms"])
+        for name, scaler in (("reward_scaler", self.reward_scaler), ("cost_scaler", self.cost_scaler)):
+            if name in state:  # checkpoints from before reward scaling have none (fresh statistics)
+                scaler.load_state_dict(state[name])
         self.multiplier.load_state_dict(state["multiplier"])
         self.rng.bit_generator.state = state["rng"]
         self.updates = int(state["updates"])

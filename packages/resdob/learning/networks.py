@@ -46,11 +46,16 @@ class GaussianPolicy(nn.Module):
 
 
 class Critic(nn.Module):
-    """A state-value function ``V(s)`` (one for reward, one for cost)."""
+    """A state-value function ``V(s)`` (one for reward, one for cost).
 
-    def __init__(self, obs_dim: int, hidden: tuple[int, ...]) -> None:
+    ``out_gain`` scales the head's initial weights: a small gain starts every value
+    near 0, so early value targets of small per-step rewards are not swamped by the
+    head's initial noise.
+    """
+
+    def __init__(self, obs_dim: int, hidden: tuple[int, ...], *, out_gain: float = 1.0) -> None:
         super().__init__()
-        self.net = mlp(obs_dim, hidden, 1)
+        self.net = mlp(obs_dim, hidden, 1, out_gain=out_gain)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Values, shape ``(B,)``."""
@@ -100,3 +105,43 @@ class RunningMeanStd:
         self.mean = np.asarray(state["mean"], dtype=np.float64).copy()
         self.var = np.asarray(state["var"], dtype=np.float64).copy()
         self.count = float(state["count"])
+
+
+class ReturnScaler:
+    """Divides per-step rewards by the running std of their discounted return (gymnasium's ``NormalizeReward``).
+
+    Each env keeps its discounted return ``G ← γ·G + r`` (restarted when its episode
+    ends); the running variance of ``G`` sets the scale, so the critic's targets are
+    of order 1 whatever the reward's units. The mean is not removed (that would
+    change which policy is optimal). Sized to the number of envs on first use.
+    """
+
+    def __init__(self, gamma: float, *, eps: float = 1e-8) -> None:
+        self.gamma = gamma
+        self.rms = RunningMeanStd(1, eps=eps)
+        self.ret: FloatArray | None = None
+
+    def __call__(self, reward: FloatArray, done: FloatArray) -> FloatArray:
+        """Scaled ``reward (N,)``; ``done (N,)`` marks the envs whose episode ended at this step."""
+        r = np.asarray(reward, dtype=np.float64)
+        if self.ret is None or self.ret.shape != r.shape:
+            self.ret = np.zeros_like(r)
+        self.ret = self.gamma * self.ret + r
+        self.rms.update(self.ret[:, None])
+        out = r / np.sqrt(self.rms.var[0] + self.rms.eps)
+        self.ret[np.asarray(done, dtype=bool)] = 0.0
+        return np.asarray(out, dtype=np.float64)
+
+    @property
+    def scale(self) -> float:
+        """The current divisor."""
+        return float(np.sqrt(self.rms.var[0] + self.rms.eps))
+
+    def state_dict(self) -> dict[str, Any]:
+        """Checkpointable state."""
+        return {"rms": self.rms.state_dict(), "ret": None if self.ret is None else self.ret.copy()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore from :meth:`state_dict`."""
+        self.rms.load_state_dict(state["rms"])
+        self.ret = None if state["ret"] is None else np.asarray(state["ret"], dtype=np.float64).copy()

@@ -7,6 +7,8 @@ wires them together.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
@@ -72,6 +74,20 @@ def penalised_advantage(adv_r: FloatArray, adv_c: FloatArray, multiplier: float)
     return (np.asarray(adv_r) - multiplier * np.asarray(adv_c)) / (1.0 + multiplier)
 
 
+def lagrangian_advantage(adv_r: FloatArray, adv_c: FloatArray, multiplier: float, *, separate: bool) -> FloatArray:
+    """The advantage the policy is trained on.
+
+    ``separate`` (OmniSafe's PPOLag): ``A_r`` standardised and ``A_c`` centred first, so
+    the reward and cost terms enter on their own scales whatever the reward's units, then
+    ``(Â_r − λ·Â_c)/(1 + λ)``, not normalised again (that would undo ``λ``'s weighting).
+    Otherwise the original rule: ``(A_r − λ·A_c)/(1 + λ)``, standardised once.
+    """
+    if not separate:
+        return normalise(penalised_advantage(adv_r, adv_c, multiplier))
+    a_c = np.asarray(adv_c, dtype=np.float64)
+    return penalised_advantage(normalise(adv_r), a_c - a_c.mean(), multiplier)
+
+
 def normalise(x: FloatArray, eps: float = 1e-8) -> FloatArray:
     """Zero-mean, unit-std copy of ``x`` (a constant array maps to zeros)."""
     x = np.asarray(x, dtype=np.float64)
@@ -102,6 +118,17 @@ def gaussian_log_prob(action: FloatArray, mean: FloatArray, log_std: FloatArray)
     a, mu, ls = (np.asarray(z, dtype=np.float64) for z in (action, mean, log_std))
     z = (a - mu) / np.exp(ls)
     return np.asarray(np.sum(-0.5 * z**2 - ls - 0.5 * np.log(2.0 * np.pi), axis=-1), dtype=np.float64)
+
+
+def gaussian_log_prob_t(action: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """:func:`gaussian_log_prob` in torch (differentiable), without a ``torch.distributions`` object."""
+    z = (action - mean) * torch.exp(-log_std)
+    return (-0.5 * z**2 - log_std - 0.5 * math.log(2.0 * math.pi)).sum(-1)
+
+
+def gaussian_entropy_t(log_std: torch.Tensor) -> torch.Tensor:
+    """Entropy of a diagonal Gaussian, ``Σ (log σ + ½ log 2πe)``."""
+    return (log_std + 0.5 * math.log(2.0 * math.pi * math.e)).sum()
 
 
 def approx_kl(logp: torch.Tensor, logp_old: torch.Tensor) -> float:
