@@ -28,9 +28,10 @@ HELP = "Reproduce the paper's comparisons: grid of methods × tasks × seeds on 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """``paper`` and ``report`` sub-subcommands."""
+    from resdob.app.bench.ablation import VARIANTS
     from resdob.app.bench.grid import SCALE_NAMES
 
-    sub = parser.add_subparsers(dest="bench_command", required=True, metavar="{paper,estimate,report}")
+    sub = parser.add_subparsers(dest="bench_command", required=True, metavar="{paper,estimate,report,ablation}")
     p = sub.add_parser("paper", help="run the paper's grid at a scale, then write the report", description=__doc__)
     p.add_argument("--json", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     p.add_argument("--scale", choices=SCALE_NAMES, default="smoke", help="grid size (default: smoke)")
@@ -54,6 +55,21 @@ def configure(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--json", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     r.add_argument("--out", type=Path, required=True, help="a bench output folder")
     r.set_defaults(_bench=_report)
+    a = sub.add_parser(
+        "ablation",
+        help="learning settings on the same seeds (PointGoal1, paper disturbances): curves and table",
+        description="Each variant overrides the training defaults (`old`: the loop before issue 15); docs/LEARNING.md.",
+    )
+    a.add_argument("--json", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    a.add_argument("--out", type=Path, required=True, help="output folder: <variant>/<method>/seed<S>/ run folders")
+    a.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["old", "new", "new-pid"])
+    a.add_argument("--method", nargs="+", dest="methods", default=["ppo-lag", "res-dob-cbf"], help="methods")
+    a.add_argument(
+        "--seed", nargs="+", dest="seeds", type=int, default=[0, 1], help="seeds (the same for each variant)"
+    )
+    a.add_argument("--steps", type=int, default=60_000, help="environment steps per run")
+    a.add_argument("--workers", type=int, default=2, help="runs at once (default: 2)")
+    a.set_defaults(_bench=_ablation)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -245,6 +261,21 @@ def _estimate(args: argparse.Namespace) -> dict[str, Any]:
         },
         "measured": detail,
     }
+
+
+def _ablation(args: argparse.Namespace) -> dict[str, Any]:
+    from resdob.app.bench.ablation import format_table, run_ablation
+    from resdob.core import METHOD_NAMES
+
+    bad = [m for m in args.methods if m not in METHOD_NAMES]
+    if bad:
+        raise InvalidInputError(f"unknown method {bad[0]!r}; methods: {', '.join(METHOD_NAMES)}")
+    result = run_ablation(
+        args.out, variants=args.variants, methods=args.methods, seeds=args.seeds, steps=args.steps, workers=args.workers
+    )
+    for line in format_table(result):
+        print(line)
+    return {"table": result["table"], "curves": result["curves"], "runs": len(result["runs"])}
 
 
 def _report(args: argparse.Namespace) -> dict[str, Any]:

@@ -97,6 +97,57 @@ def run(quick: bool) -> list[Measurement]:
         out.append(time_per_call(lambda: res.update(batch), suite=SUITE, name=name))
         obs = tr.obs.copy()
         out.append(time_per_call(lambda: tr.agent.act(obs), suite=SUITE, name=f"policy act, {num_envs} envs"))
+        obs_dim, act_dim = tr.obs_dim, tr.act_dim
     finally:
         tr.close()
+    out.extend(ppo_update_per_sample(obs_dim, act_dim, quick=quick))
+    return out
+
+
+def ppo_update_per_sample(obs_dim: int, act_dim: int, *, quick: bool) -> list[Measurement]:
+    """One pass of PPO's update over a 2000-row rollout, per row: the old update beside the new one.
+
+    Old: float64 networks, a ``torch.distributions`` object and separate policy and critic
+    steps per minibatch. New: float32, one backward of the combined loss and one clipped
+    step. Each at minibatch 256 (the old default) and 64 (the new one, four times the
+    gradient steps per row). Timed on this process's CPU clock, which other jobs on a
+    shared machine move less than the wall clock.
+    """
+    import time
+
+    from resdob.learning import PPOLagConfig, PPOLagrangian, RolloutBatch
+
+    rows = 2000
+    rng = np.random.default_rng(0)
+    batch = RolloutBatch(
+        obs=rng.normal(size=(rows, obs_dim)),
+        act=rng.normal(size=(rows, act_dim)) * 0.5,
+        logp=np.full(rows, -2.0),
+        adv_r=rng.normal(size=rows),
+        adv_c=rng.normal(size=rows),
+        ret_r=rng.normal(size=rows),
+        ret_c=np.abs(rng.normal(size=rows)),
+    )
+    old = {"float32": False, "fused_update": False, "separate_advantages": False}
+    new = {"float32": True, "fused_update": True, "separate_advantages": True}
+    out = []
+    for mb in (256, 64):
+        for label, flags in (("old", old), ("new", new)):
+            cfg = PPOLagConfig(update_epochs=1, target_kl=1e9, minibatch_size=mb, **flags)  # type: ignore[arg-type]
+            agent = PPOLagrangian(obs_dim, act_dim, cfg, seed=0)
+            agent.update(batch, 0.0)  # warm-up
+            samples = []
+            for _ in range(3 if quick else 9):
+                t0 = time.process_time()
+                agent.update(batch, 0.0)
+                samples.append((time.process_time() - t0) / rows * 1e6)
+            out.append(
+                Measurement.from_samples(
+                    samples,
+                    suite=SUITE,
+                    name=f"PPO update per sample, minibatch {mb}, {label}",
+                    unit="us CPU",
+                    note=f"one pass over {rows} rows, obs {obs_dim}, hidden {cfg.hidden}",
+                )
+            )
     return out
