@@ -336,16 +336,27 @@ def test_reduced_smoke_cells_hold_real_runs(reduced_run: Path) -> None:
 
 
 def test_unfinished_training_cell_resumes_from_its_checkpoint(reduced_run: Path, tmp_path: Path) -> None:
+    import shutil
+
     from resdob.app import training as tr
 
     cell = next(c for c in build_grid(REDUCED) if c.method == "res-dob-cbf" and c.seed == 1)
-    d = tmp_path / cell.cell_id
+    d, d2 = tmp_path / cell.cell_id, tmp_path / "again" / cell.cell_id
     tr.train(train_config(cell), d, stop_after_epochs=1)  # an attempt that died after its first epoch
+    shutil.copytree(d, d2)
     result = run_cell(cell, d)
     assert result["resumed"] is True and result["epochs"] == 2
+    assert run_cell(cell, d2)["resumed"] is True
     keys = ("steps", "episode_return", "episode_cost", "cost_rate", "interventions")
-    with (d / "metrics.csv").open() as a, (reduced_run / cell.cell_id / "metrics.csv").open() as b:
-        assert [[r[k] for k in keys] for r in csv.DictReader(a)] == [[r[k] for k in keys] for r in csv.DictReader(b)]
+
+    def rows(folder: Path) -> list[list[str]]:
+        with (folder / "metrics.csv").open() as fh:
+            return [[r[k] for k in keys] for r in csv.DictReader(fh)]
+
+    # the epoch before the resume is the uninterrupted cell's; the resume itself is deterministic
+    # (it restarts the episodes, so it is not the uninterrupted cell's second epoch)
+    assert rows(d)[:1] == rows(reduced_run / cell.cell_id)[:1]
+    assert rows(d) == rows(d2) and len(rows(d)) == 2
 
 
 def test_report_regenerates_from_run_data(reduced_run: Path) -> None:
