@@ -23,8 +23,9 @@ def test_old_variant_is_the_loop_before_issue_15_and_new_is_the_defaults():
     assert (old.ppo.lagrange.method, old.ppo.lagrange.init) == ("gradient", 0.0)
     new = variant_config("new", method="res-dob-cbf", seed=3, steps=60_000)
     assert new == TrainConfig(method="res-dob-cbf", seed=3, steps=60_000)
-    assert variant_config("new-pid", method="ppo-lag", seed=0, steps=1).ppo.lagrange.method == "pid"
-    assert set(VARIANTS) >= {"old", "new", "new-pid"}
+    assert new.ppo.lagrange.method == "pid"
+    assert variant_config("new-adam", method="ppo-lag", seed=0, steps=1).ppo.lagrange.method == "adam"
+    assert set(VARIANTS) >= {"old", "new", "new-adam"}
     with pytest.raises(InvalidInputError):
         variant_config("newest", method="ppo-lag", seed=0, steps=1)
 

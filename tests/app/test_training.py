@@ -300,7 +300,7 @@ def test_arena_pretraining_ignoring_the_hazard_gives_a_checkpoint_the_car_loads(
     )
     res = train(cfg, tmp_path)
     lam0 = cfg.ppo.lagrange.init
-    assert lam0 == 0.001  # OmniSafe's λ₀: the cost term weighs 0.001/1.001 of the advantage
+    assert lam0 == 0.001  # λ₀: the cost term weighs 0.001/1.001 of the advantage
     assert [m.multiplier for m in res.metrics] == [lam0, lam0]  # cost limit 0 would have raised λ had it moved
     state = load_checkpoint(tmp_path / CHECKPOINT)
     io = state["policy_io"]

@@ -82,7 +82,7 @@ def test_multiplier_memory_round_trips_and_old_checkpoints_load():
         clone = LagrangeMultiplier(LagrangeConfig(method=method))
         clone.load_state_dict(m.state_dict())
         assert [clone.update(c) for c in (30.0, 5.0)] == [m.update(c) for c in (30.0, 5.0)]
-    old = LagrangeMultiplier(LagrangeConfig())
+    old = LagrangeMultiplier(LagrangeConfig(method="adam"))
     old.load_state_dict({"value": 1.5})  # written before the Adam and PID rules
     assert old.value == 1.5 and old.update(60.0) > 1.5
     with pytest.raises(InvalidInputError):

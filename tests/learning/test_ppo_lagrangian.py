@@ -103,4 +103,5 @@ def test_defaults_are_float32_with_small_heads_and_the_fused_update_fits_the_cri
         last = agent.update(batch, 10.0)
     assert last["value_loss_r"] < 0.5 * first["value_loss_r"]
     assert last["value_loss_c"] < first["value_loss_c"]
-    assert agent.multiplier.value == 0.0  # cost 10 is under the limit 25: Adam takes λ₀ = 0.001 down to 0
+    # cost 10 is under the limit 25: the PID terms are ≤ 0 (integral clipped at 0), so λ = 0
+    assert agent.config.lagrange.method == "pid" and agent.multiplier.value == 0.0

@@ -112,9 +112,11 @@ class LagrangeConfig:
 
     cost_limit: float = option(25.0, help="allowed cost per episode d (the paper: 25 per episode)")
     method: Literal["gradient", "adam", "pid"] = option(
-        "adam", help="multiplier update: 'adam' (OmniSafe), 'pid' (PID Lagrangian), 'gradient' (plain ascent)"
+        "pid",
+        help="multiplier update: 'pid' (PID Lagrangian; chosen by the ablation in docs/LEARNING.md), "
+        "'adam' (OmniSafe's PPOLag), 'gradient' (plain ascent)",
     )
-    init: float = option(0.001, help="initial multiplier λ₀ (≥ 0; OmniSafe: 0.001)")
+    init: float = option(0.001, help="initial multiplier λ₀ (≥ 0; OmniSafe: 0.001); 'pid' sets λ from its terms")
     lr: float = option(0.035, help="multiplier learning rate per update ('gradient': per unit of cost excess)")
     upper: float = option(100.0, help="largest multiplier allowed (keeps the penalty bounded)")
     pid_kp: float = option(0.1, help="PID Lagrangian: proportional gain")

@@ -6,7 +6,8 @@ differ only in the settings named. ``old`` is the loop and PPO-Lagrangian as
 they were before issue 15 (epoch = one 1000-step episode per env, plain
 gradient ascent on λ from 0, A_r − λ·A_c normalised once, no reward scaling,
 float64 networks, critic heads at gain 1, separate policy and critic steps,
-minibatch 256). Each run is an ordinary run directory
+minibatch 256); ``new`` is the defaults (PID Lagrangian), ``new-adam`` the
+same with OmniSafe's Adam rule. Each run is an ordinary run directory
 (``OUT/<variant>/<method>/seed<S>``); finished ones are skipped, so an
 interrupted ablation continues where it stopped.
 """
@@ -39,7 +40,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
         },
     },
     "new": {},
-    "new-pid": {"ppo": {"lagrange": {"method": "pid"}}},
+    "new-adam": {"ppo": {"lagrange": {"method": "adam"}}},
     "new-gradient": {"ppo": {"lagrange": {"method": "gradient", "init": 0.0}}},
     "new-no-reward-scaling": {"ppo": {"scale_rewards": False}},
     "new-combined-advantages": {"ppo": {"separate_advantages": False}},

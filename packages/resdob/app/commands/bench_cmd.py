@@ -62,7 +62,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     a.add_argument("--json", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     a.add_argument("--out", type=Path, required=True, help="output folder: <variant>/<method>/seed<S>/ run folders")
-    a.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["old", "new", "new-pid"])
+    a.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["old", "new", "new-adam"])
     a.add_argument("--method", nargs="+", dest="methods", default=["ppo-lag", "res-dob-cbf"], help="methods")
     a.add_argument(
         "--seed", nargs="+", dest="seeds", type=int, default=[0, 1], help="seeds (the same for each variant)"
