@@ -11,8 +11,12 @@ Per vector step, for each of ``N`` environments:
 5. the residual model takes one update on the new transitions ``(x, u_safe, x')``;
 6. the transition is stored with the **filtered** action.
 
-After ``epoch_steps`` vector steps the policy is updated (PPO's update over
-the rollout is the loop's "G policy updates on mini-batches").
+After ``rollout_steps`` vector steps the policy is updated (PPO's update over
+the rollout is the loop's "G policy updates on mini-batches"). Rollouts are
+decoupled from episodes: envs are reset only when their episode ends (inside
+the step, by the :class:`~resdob.core.VecEnv`), an episode cut by the time
+limit is bootstrapped from ``V(final obs)``, and one still running when a
+rollout ends is bootstrapped from ``V(obs)`` and continues in the next.
 
 Log-probability of the filtered action: the stored action is ``u_safe``
 mapped back to policy space when the filter intervened, else the raw
@@ -22,11 +26,14 @@ acted (same mean and ``σ``) at collection time, so PPO's ratio
 actually executed; the clipped objective bounds the update when ``u_safe`` is
 unlikely under ``π_old``.
 
-Exact resume: every epoch starts by resetting each environment with a seed
-derived from ``(seed, epoch, env index)`` and the observers with it, and a
-checkpoint holds everything that carries across epochs (agent, residual
-model, counters, generators). A run resumed from the checkpoint of epoch
-``k`` therefore repeats an uninterrupted run bit for bit.
+Resume: a checkpoint holds everything that carries across epochs except the
+simulators' state (agent, residual model, counters, generators). A run (or a
+resume) starts by resetting each environment with a seed derived from
+``(seed, epoch, env index)`` and the observer with it. So a resumed run is
+deterministic (resuming twice from one checkpoint gives identical runs) and
+its first ``k`` epochs are the uninterrupted run's, but after the resume it is
+not bit-identical to the uninterrupted run, whose episodes ran on through
+epoch ``k``'s end instead of being restarted there.
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ from __future__ import annotations
 import copy
 import csv
 import dataclasses
+import importlib
 import json
 import math
 import time
@@ -46,7 +54,7 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from resdob.app.envpool import EnvMeta, InProcessPool, SubprocessPool
+from resdob.app.envpool import EnvPool, InProcessPool, PoolVecEnv, SubprocessPool
 from resdob.app.threads import limit_blas_threads
 from resdob.core import (
     METHOD_NAMES,
@@ -55,9 +63,10 @@ from resdob.core import (
     InvalidInputError,
     MethodName,
     ResdobError,
-    SafetyContext,
-    SafetyStep,
+    SpecArrays,
     TransitionBatch,
+    VecEnv,
+    VecEnvMeta,
     config_from_dict,
     config_to_dict,
     option,
@@ -86,6 +95,7 @@ from resdob.methods import (
     default_residual_config,
     method_spec,
 )
+from resdob.safety import SpecBatch
 
 ROBOTS = ("point", "car", "f110")
 TASKS = ("goal1", "goal2", "button1", "button2", "push1", "push2", "arena")
@@ -133,12 +143,13 @@ class TrainConfig:
         "goal1", help="Safety-Gym task (arena: the F1/10 car's)"
     )
     method: MethodName = option("res-dob-cbf", help=METHOD_HELP)
+    backend: Literal["drake", "mujoco"] = option(
+        "drake", help="simulator: 'drake' (the reference Gymnasium envs) or 'mujoco' (batched, resdob.sim.batched)"
+    )
     steps: int = option(60_000, help="total environment steps (rounded up to whole epochs); default fits `make run`")
     seed: int = option(0, help="seed of everything random in the run")
     num_envs: int = option(4, help="environments stepped together (vectorised rollouts)")
-    epoch_steps: int = option(
-        1000, help="vector steps per epoch (policy update period); every env is reset at each epoch's start"
-    )
+    rollout_steps: int = option(500, help="vector steps per policy update (an epoch); episodes run on across updates")
     disturbance: Literal["none", "paper"] = option(
         "paper", help="'paper': 50 %% nominal-model error plus rotating wind; 'none': no disturbance"
     )
@@ -155,7 +166,9 @@ class TrainConfig:
     def __post_init__(self) -> None:
         env_id(self.robot, self.task)
         method_spec(self.method)
-        for name in ("steps", "num_envs", "epoch_steps", "episode_length"):
+        if self.backend not in ("drake", "mujoco"):
+            raise InvalidInputError(f"TrainConfig: backend must be 'drake' or 'mujoco', got {self.backend!r}")
+        for name in ("steps", "num_envs", "rollout_steps", "episode_length"):
             if getattr(self, name) < 1:
                 raise InvalidInputError(f"TrainConfig: {name} must be ≥ 1, got {getattr(self, name)}")
         if self.residual_every < 1 or self.checkpoint_every < 1 or self.env_workers < 0:
@@ -169,7 +182,7 @@ class TrainConfig:
     @property
     def steps_per_epoch(self) -> int:
         """Environment steps per epoch, all envs together."""
-        return self.num_envs * self.epoch_steps
+        return self.num_envs * self.rollout_steps
 
     @property
     def epochs(self) -> int:
@@ -242,11 +255,49 @@ class VecStep:
     fallbacks: int
     dob_errors: list[float]
     transitions: tuple[np.ndarray, np.ndarray, np.ndarray]
-    final_obs: dict[int, np.ndarray]
+    final_obs: np.ndarray
     finished: list[tuple[float, float]]
 
 
-LayerFactory = Callable[[MethodSpec, EnvMeta, ResidualConfig], SafetyLayer]
+LayerFactory = Callable[[MethodSpec, VecEnvMeta, ResidualConfig], SafetyLayer]
+
+
+def make_vec_env(
+    cfg: TrainConfig, *, env_factory: Callable[[], Any] | None = None, workers: int | None = None
+) -> VecEnv:
+    """The run's ``num_envs`` environments behind :class:`resdob.core.VecEnv`, from ``cfg.backend``.
+
+    ``"drake"``: a pool of the Gymnasium envs (``env_factory`` builds one, default
+    :func:`make_env`), in this process or in ``workers`` processes, through
+    :class:`~resdob.app.envpool.PoolVecEnv`. ``"mujoco"``: the batched simulator
+    ``resdob.sim.batched.make_vec_env``, imported only when asked for.
+
+    Raises:
+        ResdobError: The batched backend is asked for but not available in this tree.
+        InvalidInputError: ``env_factory`` given with the batched backend (it builds Gymnasium envs).
+    """
+    from resdob.sim.config import SimConfig
+
+    if cfg.backend == "mujoco":
+        if env_factory is not None:
+            raise InvalidInputError("env_factory builds Gymnasium envs for the drake backend, not for mujoco")
+        try:
+            batched = importlib.import_module("resdob.sim.batched")
+        except ImportError as err:
+            raise ResdobError(f"backend 'mujoco' is not available here ({err}); use --backend drake") from err
+        sim = SimConfig(episode_length=cfg.episode_length, disturbance=cfg.disturbance)
+        env = batched.make_vec_env(cfg.robot, cfg.task, cfg.num_envs, sim)
+        if not isinstance(env, VecEnv):
+            raise ResdobError("resdob.sim.batched.make_vec_env did not return a VecEnv")
+        return env
+    factory = env_factory or partial(make_env, cfg)
+    nw = cfg.env_workers if workers is None else workers
+    pool: EnvPool = (
+        SubprocessPool(factory, cfg.num_envs, cfg.episode_length, nw)
+        if nw > 0
+        else InProcessPool(factory, cfg.num_envs, cfg.episode_length)
+    )
+    return PoolVecEnv(pool, cfg.episode_length)
 
 
 class Trainer:
@@ -278,14 +329,8 @@ class Trainer:
         limit_blas_threads(1)
         self.cfg = cfg
         self.spec = method_spec(cfg.method)
-        nw = cfg.env_workers if workers is None else workers
-        if nw > 0:
-            self.pool: InProcessPool | SubprocessPool = SubprocessPool(
-                env_factory or partial(make_env, cfg), cfg.num_envs, cfg.episode_length, nw
-            )
-        else:
-            self.pool = InProcessPool(env_factory or partial(make_env, cfg), cfg.num_envs, cfg.episode_length)
-        meta = self.pool.meta
+        self.envs: VecEnv = make_vec_env(cfg, env_factory=env_factory, workers=workers)
+        meta = self.envs.meta
         self.meta = meta
         self.model: ControlAffineModel = meta.nominal_model
         self.dt_s = meta.dt_s
@@ -299,7 +344,7 @@ class Trainer:
         self.layer = factory(self.spec, meta, res_cfg)
         self.residual: MLPResidual | None = self.layer.residual
         self.agent = PPOLagrangian(self.obs_dim, self.act_dim, cfg.ppo, seed=derive_seed(cfg.seed, 1))
-        self.buffer = RolloutBuffer(cfg.epoch_steps, cfg.num_envs, self.obs_dim, self.act_dim)
+        self.buffer = RolloutBuffer(cfg.rollout_steps, cfg.num_envs, self.obs_dim, self.act_dim)
         self.epoch = 0
         self.steps = 0
         self.total_cost = 0.0
@@ -307,17 +352,18 @@ class Trainer:
         n = cfg.num_envs
         self.obs = np.zeros((n, self.obs_dim))
         self.x = np.zeros((n, self.model.state_dim))
-        self.ctx: list[SafetyContext] = [SafetyContext()] * n
-        self.true_d: list[np.ndarray | None] = [None] * n
+        self.specs: SpecArrays | None = None
+        self.true_d = np.full((n, self.model.state_dim), np.nan)
         self.u_prev = np.zeros((n, self.act_dim))
         self.fresh = np.ones(n, dtype=bool)
         self.ep_return = np.zeros(n)
         self.ep_cost = np.zeros(n)
         self.k = 0  # vector steps since the last full reset (the observer's clock)
-        self._packed: tuple[tuple[Any, ...], Any] | None = None
+        self.needs_reset = True  # reset every env before the next rollout (start, resume)
+        self._packed: tuple[SpecArrays, SpecBatch] | None = None
         self._snapshot = self.state_dict()
 
-    def _default_layer(self, spec: MethodSpec, meta: EnvMeta, residual: ResidualConfig) -> SafetyLayer:
+    def _default_layer(self, spec: MethodSpec, meta: VecEnvMeta, residual: ResidualConfig) -> SafetyLayer:
         return build_safety_layer(
             spec,
             model=meta.nominal_model,
@@ -328,21 +374,17 @@ class Trainer:
         )
 
     # -- environment bookkeeping ----------------------------------------------------------------
-    def _take(self, i: int, obs: np.ndarray, step: SafetyStep) -> None:
-        self.obs[i] = obs
-        self.x[i] = step.state
-        self.ctx[i] = step.context
-        self.true_d[i] = step.disturbance
-
     def reset(self, seeds: list[int | None]) -> None:
         """Reset every env (``seeds`` per env) and restart the observer."""
-        for i, (obs, info) in enumerate(self.pool.reset(seeds)):
-            self._take(i, obs, SafetyStep.from_info(info))
+        r = self.envs.reset(seeds)
+        self.obs, self.x, self.specs = r.obs.copy(), r.state.copy(), r.specs
+        self.true_d = np.full_like(self.x, np.nan)
         self.u_prev[:] = 0.0
         self.fresh[:] = True
         self.ep_return[:] = 0.0
         self.ep_cost[:] = 0.0
         self.k = 0
+        self.needs_reset = False
         if self.layer.observer is not None:
             self.layer.observer.reset(0, self.x.copy())
 
@@ -359,15 +401,17 @@ class Trainer:
             est = dob.estimate
         return est
 
-    def _specs(self) -> Any:
-        """The step's safety sets, packed once and reused while every env reports the same spec objects."""
-        key = tuple(c.specs for c in self.ctx)
-        if self._packed is not None and all(a is b for a, b in zip(self._packed[0], key)):
+    def _specs(self) -> SpecBatch:
+        """The step's safety sets for the filter, converted once per :class:`SpecArrays` the envs hand back."""
+        a = self.specs
+        if a is None:
+            raise ResdobError("Trainer: reset the environments before stepping them")
+        if self._packed is not None and self._packed[0] is a:
             return self._packed[1]
-        from resdob.safety import pack_specs
-
-        packed = pack_specs(self.ctx)
-        self._packed = (key, packed)
+        packed = SpecBatch.from_arrays(
+            a.circle_center, a.circle_velocity, a.circle_radius, a.plane_normal, a.plane_offset
+        )
+        self._packed = (a, packed)
         return packed
 
     def _filter(self, u_rl: np.ndarray, est: DisturbanceEstimate | None) -> tuple[np.ndarray, np.ndarray, int, int]:
@@ -396,51 +440,38 @@ class Trainer:
                 prior = pf + np.einsum("bij,bj->bi", pg, self.u_prev)
             for i in range(n):
                 d_true = self.true_d[i]
-                if d_true is not None and not self.fresh[i] and est.fault_of(i) is None:
+                if np.isfinite(d_true).all() and not self.fresh[i] and est.fault_of(i) is None:
                     left = d_true if prior is None else d_true - prior[i]
                     dob_errors.append(float(np.linalg.norm(d_hat[i, ch] - left[ch])))
         stored = action.action.copy()
         stored[intervened] = self.amap.to_policy(u[intervened])
-        results = self.pool.step(u)
+        res = self.envs.step(u)
         x0 = self.x.copy()
-        x1 = np.empty_like(x0)
-        reward, cost = np.zeros(n), np.zeros(n)
-        term, trunc = np.zeros(n), np.zeros(n)
-        final_obs: dict[int, np.ndarray] = {}
-        finished: list[tuple[float, float]] = []
-        for i, r in enumerate(results):
-            step = SafetyStep.from_info(r.info)
-            c = step.cost
-            reward[i], cost[i] = r.reward, c
-            x1[i] = step.state
-            self.ep_return[i] += r.reward
-            self.ep_cost[i] += c
-            if r.reset is not None:
-                term[i], trunc[i] = float(r.terminated), float(not r.terminated)
-                final_obs[i] = r.obs
-                finished.append((float(self.ep_return[i]), float(self.ep_cost[i])))
-                self.ep_return[i] = self.ep_cost[i] = 0.0
-                self._take(i, r.reset[0], SafetyStep.from_info(r.reset[1]))
-                self.fresh[i] = True
-            else:
-                self._take(i, r.obs, step)
-                self.fresh[i] = False
+        done = res.done
+        self.ep_return += res.reward
+        self.ep_cost += res.cost
+        finished = [(float(self.ep_return[i]), float(self.ep_cost[i])) for i in np.flatnonzero(done)]
+        self.ep_return[done] = 0.0
+        self.ep_cost[done] = 0.0
+        self.obs, self.x, self.specs = res.obs.copy(), res.state.copy(), res.specs
+        self.true_d = res.disturbance.copy()
+        self.fresh = done.copy()
         self.u_prev = u.copy()
         self.k += 1
         return VecStep(
             u=u,
             stored=stored,
             logp=action.log_prob(stored),
-            reward=reward,
-            cost=cost,
-            terminated=term,
-            truncated=trunc,
+            reward=res.reward.copy(),
+            cost=res.cost.copy(),
+            terminated=res.terminated.astype(np.float64),
+            truncated=res.truncated.astype(np.float64),
             intervened=intervened,
             infeasible=infeasible,
             fallbacks=fallbacks,
             dob_errors=dob_errors,
-            transitions=(x0, u.copy(), x1),
-            final_obs=final_obs,
+            transitions=(x0, u.copy(), res.final_state.copy()),
+            final_obs=res.final_obs.copy(),
             finished=finished,
         )
 
@@ -462,14 +493,15 @@ class Trainer:
         cfg = self.cfg
         n = cfg.num_envs
         t_start = time.perf_counter()
-        self.reset([derive_seed(cfg.seed, 2, self.epoch, i) for i in range(n)])
+        if self.needs_reset:  # the run's start, or a resume: episodes otherwise run on across epochs
+            self.reset([derive_seed(cfg.seed, 2, self.epoch, i) for i in range(n)])
         done: list[tuple[float, float]] = []
         epoch_cost = epoch_reward = 0.0
         interventions = infeasible = fallbacks = 0
         dob_errors: list[float] = []
         res_losses: list[float] = []
         pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        for t in range(cfg.epoch_steps):
+        for t in range(cfg.rollout_steps):
             act = self.agent.act(self.obs)  # line 3: u_RL from the policy (all envs at once)
             vs = self.vector_step(act)  # lines 4–6
             interventions += int(np.count_nonzero(vs.intervened))
@@ -491,13 +523,13 @@ class Trainer:
                         )
                         res_losses.append(self.residual.update(batch))
             boot_r, boot_c = np.zeros(n), np.zeros(n)
-            ended = [i for i in vs.final_obs if not vs.terminated[i]]
-            if ended:
-                vr, vc = self.agent.values(np.stack([vs.final_obs[i] for i in ended]))
-                boot_r[ended], boot_c[ended] = vr, vc
-            # line 8: store the transition with the filtered action
+            ended = np.flatnonzero(vs.truncated > 0)  # time limit: bootstrap from V(final obs)
+            if ended.size:
+                boot_r[ended], boot_c[ended] = self.agent.values(vs.final_obs[ended])
+            # line 8: store the transition with the filtered action (reward and cost as the critics learn them)
+            r_s, c_s = self.agent.scale(vs.reward, vs.cost, np.maximum(vs.terminated, vs.truncated))
             self.buffer.add(
-                act.obs, vs.stored, vs.logp, vs.reward, vs.cost, act.value_r, act.value_c,
+                act.obs, vs.stored, vs.logp, r_s, c_s, act.value_r, act.value_c,
                 vs.terminated, vs.truncated, boot_r, boot_c,
             )  # fmt: skip
             if on_steps is not None and (t + 1) % 100 == 0:
@@ -507,15 +539,15 @@ class Trainer:
         batch_pi = self.buffer.finish(
             lv_r, lv_c, gamma=p.gamma, lam=p.lam, cost_gamma=p.cost_gamma, cost_lam=p.cost_lam
         )
-        steps = cfg.epoch_steps * n
+        steps = cfg.rollout_steps * n
         if done:
             ep_ret = float(np.mean([d[0] for d in done]))
             ep_cost = float(np.mean([d[1] for d in done]))
         else:  # no episode ended this epoch: per-step rates scaled to an episode
             ep_ret = epoch_reward / steps * cfg.episode_length
             ep_cost = epoch_cost / steps * cfg.episode_length
-        if on_steps is not None and cfg.epoch_steps % 100:
-            on_steps((cfg.epoch_steps % 100) * n)
+        if on_steps is not None and cfg.rollout_steps % 100:
+            on_steps((cfg.rollout_steps % 100) * n)
         if on_phase is not None:
             on_phase("policy update")
         stats = self.agent.update(batch_pi, ep_cost)  # lines 9–11: policy update (PPO passes)
@@ -576,7 +608,7 @@ class Trainer:
         ).to_dict()
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore an epoch-boundary state from :meth:`state_dict`."""
+        """Restore an epoch-boundary state from :meth:`state_dict`; the next rollout resets every env."""
         if state.get("format") != 1:
             raise ResdobError("checkpoint: unknown format")
         self.epoch = int(state["epoch"])
@@ -587,6 +619,7 @@ class Trainer:
             if state["residual"] is None:
                 raise ResdobError("checkpoint has no residual model but the method needs one")
             self.residual.load_state_dict(state["residual"])
+        self.needs_reset = True
         self._snapshot = self.state_dict()
 
     @property
@@ -596,7 +629,7 @@ class Trainer:
 
     def close(self) -> None:
         """Close the environments (and their worker processes)."""
-        self.pool.close()
+        self.envs.close()
 
 
 # -- run directory: files, resume, curve ------------------------------------------------------------
