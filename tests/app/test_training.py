@@ -232,7 +232,8 @@ def test_run_directory_contents(tmp_path):
 def test_env_workers_do_not_change_results(tmp_path):
     """Envs stepped in two worker processes give the same run as in-process (real PointGoal1)."""
     cfg = TrainConfig(
-        method="res-dob-cbf", steps=2 * 3 * 30, num_envs=3, rollout_steps=30, episode_length=30, seed=2,
+        method="res-dob-cbf", backend="drake", steps=2 * 3 * 30, num_envs=3, rollout_steps=30, episode_length=30,
+        seed=2,
         ppo=tiny_config().ppo, residual=tiny_config().residual,
     )  # fmt: skip
     train(cfg, tmp_path / "inproc", workers=0)

@@ -7,7 +7,7 @@ import pytest
 
 from resdob.app.envpool import InProcessPool, PoolVecEnv, spec_arrays
 from resdob.app.training import TrainConfig, make_vec_env
-from resdob.core import Circle, HalfPlane, InvalidInputError, MovingCircle, ResdobError, VecEnv
+from resdob.core import Circle, HalfPlane, InvalidInputError, MovingCircle, VecEnv
 from resdob.safety import SpecBatch, pack_specs
 from tests.learning.toy_env import toy_env
 
@@ -52,21 +52,18 @@ def test_pool_vec_env_steps_resets_and_reports_final_rows():
         env.close()
 
 
-def test_backend_mujoco_is_looked_up_only_when_asked_for(monkeypatch):
-    import importlib
+def test_backend_mujoco_builds_the_batched_env_from_the_cli_task_names():
+    from resdob.sim.batched import BatchedSafetyGymEnv
 
-    cfg = TrainConfig(backend="mujoco", num_envs=2)
+    cfg = TrainConfig(backend="mujoco", num_envs=2, task="goal1")
     with pytest.raises(InvalidInputError, match="env_factory"):
         make_vec_env(cfg, env_factory=toy_env)
-    real = importlib.import_module
-
-    def no_batched(name, *a, **kw):
-        if name == "resdob.sim.batched":
-            raise ImportError("no module named resdob.sim.batched")
-        return real(name, *a, **kw)
-
-    monkeypatch.setattr(importlib, "import_module", no_batched)
-    with pytest.raises(ResdobError, match="backend 'mujoco' is not available"):
-        make_vec_env(cfg)
+    env = make_vec_env(cfg)
+    try:
+        assert isinstance(env, BatchedSafetyGymEnv) and isinstance(env, VecEnv) and env.num_envs == 2
+        first = env.reset([0, 1])
+        assert first.obs.shape == (2, env.meta.obs_dim) and first.specs.num_envs == 2
+    finally:
+        env.close()
     with pytest.raises(InvalidInputError):
         TrainConfig(backend="bullet")  # type: ignore[arg-type]

@@ -146,6 +146,7 @@ def tiny_config(method: str = "res-cbf", **kw) -> TrainConfig:
     """A small seeded run on the toy env: 2 envs × 40 steps per epoch, 4 epochs."""
     base = {
         "method": method,
+        "backend": "drake",  # the toy env is a Gymnasium env (env_factory)
         "steps": 4 * 2 * 40,
         "num_envs": 2,
         "rollout_steps": 40,

@@ -41,7 +41,6 @@ from __future__ import annotations
 import copy
 import csv
 import dataclasses
-import importlib
 import json
 import math
 import time
@@ -144,12 +143,14 @@ class TrainConfig:
     )
     method: MethodName = option("res-dob-cbf", help=METHOD_HELP)
     backend: Literal["drake", "mujoco"] = option(
-        "drake", help="simulator: 'drake' (the reference Gymnasium envs) or 'mujoco' (batched, resdob.sim.batched)"
+        "mujoco",
+        help="simulator: 'mujoco' (all envs stepped in one call, resdob.sim.batched) or 'drake' (the reference "
+        "Gymnasium envs, one Drake world each; --env-workers spreads them over processes)",
     )
     steps: int = option(60_000, help="total environment steps (rounded up to whole epochs); default fits `make run`")
     seed: int = option(0, help="seed of everything random in the run")
-    num_envs: int = option(4, help="environments stepped together (vectorised rollouts)")
-    rollout_steps: int = option(500, help="vector steps per policy update (an epoch); episodes run on across updates")
+    num_envs: int = option(64, help="environments stepped together (vectorised rollouts)")
+    rollout_steps: int = option(64, help="vector steps per policy update (an epoch); episodes run on across updates")
     disturbance: Literal["none", "paper"] = option(
         "paper", help="'paper': 50 %% nominal-model error plus rotating wind; 'none': no disturbance"
     )
@@ -173,6 +174,11 @@ class TrainConfig:
                 raise InvalidInputError(f"TrainConfig: {name} must be ≥ 1, got {getattr(self, name)}")
         if self.residual_every < 1 or self.checkpoint_every < 1 or self.env_workers < 0:
             raise InvalidInputError("TrainConfig: residual_every, checkpoint_every ≥ 1 and env_workers ≥ 0 needed")
+        if self.env_workers > 0 and self.backend != "drake":
+            raise InvalidInputError(
+                "TrainConfig: env_workers spread the drake backend's envs over processes; the mujoco backend "
+                "steps all envs in one call (use --backend drake with --env-workers)"
+            )
 
     @property
     def env_id(self) -> str:
@@ -273,7 +279,6 @@ def make_vec_env(
     ``resdob.sim.batched.make_vec_env``, imported only when asked for.
 
     Raises:
-        ResdobError: The batched backend is asked for but not available in this tree.
         InvalidInputError: ``env_factory`` given with the batched backend (it builds Gymnasium envs).
     """
     from resdob.sim.config import SimConfig
@@ -281,15 +286,10 @@ def make_vec_env(
     if cfg.backend == "mujoco":
         if env_factory is not None:
             raise InvalidInputError("env_factory builds Gymnasium envs for the drake backend, not for mujoco")
-        try:
-            batched = importlib.import_module("resdob.sim.batched")
-        except ImportError as err:
-            raise ResdobError(f"backend 'mujoco' is not available here ({err}); use --backend drake") from err
+        from resdob.sim.batched import make_vec_env as make_batched
+
         sim = SimConfig(episode_length=cfg.episode_length, disturbance=cfg.disturbance)
-        env = batched.make_vec_env(cfg.robot, cfg.task, cfg.num_envs, sim)
-        if not isinstance(env, VecEnv):
-            raise ResdobError("resdob.sim.batched.make_vec_env did not return a VecEnv")
-        return env
+        return make_batched(cfg.robot, cfg.task, cfg.num_envs, sim)
     factory = env_factory or partial(make_env, cfg)
     nw = cfg.env_workers if workers is None else workers
     pool: EnvPool = (

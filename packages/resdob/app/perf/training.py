@@ -13,15 +13,25 @@ if TYPE_CHECKING:
     from resdob.app.training import Trainer
     from resdob.core import MethodName
 
-DESCRIPTION = "end-to-end training env steps/s (ppo-lag, res-dob-cbf on PointGoal1, paper disturbances)"
+DESCRIPTION = (
+    "end-to-end training env steps/s (ppo-lag, res-dob-cbf on PointGoal1, paper disturbances; "
+    "batched MuJoCo backend at the defaults beside the Drake reference; full runs add Car and F1/10)"
+)
 SUITE = "training"
-TARGET_STEPS_PER_S = 1000.0
+TARGET_STEPS_PER_S = 9000.0
+"""res-dob-cbf on the default (batched) backend: 8× the 2026-12-13 loop on an idle 2-core machine of this kind."""
 
 
-def _trainer(method: MethodName, *, num_envs: int, epoch_steps: int, workers: int) -> Trainer:
+def _trainer(
+    method: MethodName, *, backend: str, robot: str = "point", task: str = "goal1", num_envs: int,
+    rollout_steps: int, workers: int = 0,
+) -> Trainer:  # fmt: skip
     from resdob.app.training import TrainConfig, Trainer
 
-    cfg = TrainConfig(method=method, num_envs=num_envs, rollout_steps=epoch_steps, env_workers=workers, seed=0)
+    cfg = TrainConfig(
+        method=method, backend=backend, robot=robot, task=task, num_envs=num_envs,  # type: ignore[arg-type]
+        rollout_steps=rollout_steps, env_workers=workers, seed=0,
+    )  # fmt: skip
     return Trainer(cfg)
 
 
@@ -29,20 +39,34 @@ def run(quick: bool) -> list[Measurement]:
     """Epochs of real training (rollouts through the filter, residual and PPO updates) per second."""
     import torch
 
+    from resdob.app.training import TrainConfig
     from resdob.core import TransitionBatch
     from resdob.learning import MLPResidual
 
     torch.set_num_threads(1)
     out: list[Measurement] = []
-    num_envs, epoch_steps = 8, (64 if quick else 250)
+    default = TrainConfig()
     repeats = 2 if quick else 4
-    variants: list[tuple[MethodName, int]] = [("ppo-lag", 0), ("res-dob-cbf", 0)]
+    batched = (default.num_envs, 32 if quick else default.rollout_steps)
+    drake = (8, 32 if quick else 250)
+    variants: list[tuple[MethodName, str, str, str, tuple[int, int], int]] = [
+        ("ppo-lag", "mujoco", "point", "goal1", batched, 0),
+        ("res-dob-cbf", "mujoco", "point", "goal1", batched, 0),
+        ("res-dob-cbf", "drake", "point", "goal1", drake, 0),
+    ]
     if not quick:
-        variants.append(("res-dob-cbf", 2))
-    for method, workers in variants:
-        tr = _trainer(method, num_envs=num_envs, epoch_steps=epoch_steps, workers=workers)
+        variants += [
+            ("ppo-lag", "drake", "point", "goal1", drake, 0),
+            ("res-dob-cbf", "drake", "point", "goal1", drake, 2),
+            ("res-dob-cbf", "mujoco", "car", "goal1", batched, 0),
+            ("res-dob-cbf", "mujoco", "f110", "arena", batched, 0),
+        ]
+    for method, backend, robot, task, (num_envs, rollout), workers in variants:
+        tr = _trainer(
+            method, backend=backend, robot=robot, task=task, num_envs=num_envs, rollout_steps=rollout, workers=workers
+        )
         try:
-            steps = num_envs * epoch_steps
+            steps = num_envs * rollout
 
             def epoch(tr=tr, steps=steps) -> int:
                 tr.run_epoch()
@@ -52,9 +76,11 @@ def run(quick: bool) -> list[Measurement]:
                 rate(
                     epoch,
                     suite=SUITE,
-                    name=f"train {method}, PointGoal1 paper, {num_envs} envs, {workers} env workers",
+                    name=f"train {method}, {robot}/{task} paper, {backend}, {num_envs} envs, {workers} env workers",
                     repeats=repeats,
-                    target=TARGET_STEPS_PER_S if method == "res-dob-cbf" else None,
+                    target=TARGET_STEPS_PER_S
+                    if (method, backend, robot) == ("res-dob-cbf", "mujoco", "point")
+                    else None,
                     note=f"one epoch = {steps} env steps incl. filter, DOB, residual and PPO updates",
                 )
             )
@@ -62,7 +88,8 @@ def run(quick: bool) -> list[Measurement]:
             tr.close()
 
     # The residual on the filter's hot path: numpy inference vs the filter's own QP.
-    tr = _trainer("res-dob-cbf", num_envs=num_envs, epoch_steps=8, workers=0)
+    num_envs = 8
+    tr = _trainer("res-dob-cbf", backend="drake", num_envs=num_envs, rollout_steps=8)
     try:
         tr.reset([0] * num_envs)
         res: MLPResidual = tr.residual  # type: ignore[assignment]
@@ -105,19 +132,20 @@ def run(quick: bool) -> list[Measurement]:
 
 
 def ppo_update_per_sample(obs_dim: int, act_dim: int, *, quick: bool) -> list[Measurement]:
-    """One pass of PPO's update over a 2000-row rollout, per row: the old update beside the new one.
+    """One pass of PPO's update over a 4096-row rollout, per row: the old update beside the new one.
 
     Old: float64 networks, a ``torch.distributions`` object and separate policy and critic
     steps per minibatch. New: float32, one backward of the combined loss and one clipped
-    step. Each at minibatch 256 (the old default) and 64 (the new one, four times the
-    gradient steps per row). Timed on this process's CPU clock, which other jobs on a
-    shared machine move less than the wall clock.
+    step. Each at minibatch 256 (the old default), 64 (CleanRL's gradient steps per row)
+    and 1024 (the default now: a sixteenth of those steps, each on sixteen times the rows).
+    Timed on this process's CPU clock, which other jobs on a shared machine move less than
+    the wall clock.
     """
     import time
 
     from resdob.learning import PPOLagConfig, PPOLagrangian, RolloutBatch
 
-    rows = 2000
+    rows = 4096
     rng = np.random.default_rng(0)
     batch = RolloutBatch(
         obs=rng.normal(size=(rows, obs_dim)),
@@ -131,7 +159,7 @@ def ppo_update_per_sample(obs_dim: int, act_dim: int, *, quick: bool) -> list[Me
     old = {"float32": False, "fused_update": False, "separate_advantages": False}
     new = {"float32": True, "fused_update": True, "separate_advantages": True}
     out = []
-    for mb in (256, 64):
+    for mb in (256, 64, 1024):
         for label, flags in (("old", old), ("new", new)):
             cfg = PPOLagConfig(update_epochs=1, target_kl=1e9, minibatch_size=mb, **flags)  # type: ignore[arg-type]
             agent = PPOLagrangian(obs_dim, act_dim, cfg, seed=0)
