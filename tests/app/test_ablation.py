@@ -16,6 +16,7 @@ from resdob.core import InvalidInputError
 def test_old_variant_is_the_loop_before_issue_15_and_new_is_the_defaults():
     old = variant_config("old", method="ppo-lag", seed=3, steps=60_000)
     assert old.rollout_steps == 1000 and old.ppo.minibatch_size == 256 and old.seed == 3
+    assert (old.backend, old.num_envs, old.ppo.update_epochs) == ("drake", 4, 10)
     assert (old.ppo.float32, old.ppo.fused_update, old.ppo.scale_rewards, old.ppo.separate_advantages) == (
         False, False, False, False,
     )  # fmt: skip

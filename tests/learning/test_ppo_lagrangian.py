@@ -87,7 +87,8 @@ def test_act_shapes_and_input_validation():
 def test_defaults_are_float32_with_small_heads_and_the_fused_update_fits_the_critics():
     from resdob.learning import RolloutBatch
 
-    agent = PPOLagrangian(3, 2, PPOLagConfig(hidden=(16,)), seed=0)
+    # CleanRL-sized minibatches, so a 256-row batch takes several steps per pass
+    agent = PPOLagrangian(3, 2, PPOLagConfig(hidden=(16,), minibatch_size=64, update_epochs=10), seed=0)
     assert all(p.dtype == torch.float32 for p in agent.policy.parameters())
     out = agent.act(np.random.default_rng(0).normal(size=(64, 3)))
     assert out.action.dtype == np.float64 and np.abs(out.value_r).max() < 0.1  # gain-0.01 critic heads

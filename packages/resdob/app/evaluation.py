@@ -50,11 +50,14 @@ def evaluate(
     """Run ``episodes`` episodes of the run's policy and report return, cost, violations, interventions.
 
     Violations are steps with cost > 0; interventions are steps where the
-    filter changed the action. ``video`` (``.gif`` or ``.mp4``) records the first episode.
+    filter changed the action. Episodes run on the Drake reference env, whatever the training
+    backend. ``video`` (``.gif`` or ``.mp4``) records the first episode.
     """
     if episodes < 1:
         raise InvalidInputError(f"--episodes must be ≥ 1, got {episodes}")
-    cfg = dataclasses.replace(load_config(run_dir), num_envs=1, env_workers=0)
+    # One episode at a time on the reference (Drake) Gymnasium env, which renders and records video;
+    # the batched backend agrees with it (docs/SIM.md §9), so a policy trained on either is judged alike.
+    cfg = dataclasses.replace(load_config(run_dir), num_envs=1, env_workers=0, backend="drake")
     state = load_checkpoint(checkpoint or run_dir / CHECKPOINT)
     render = "rgb_array" if video is not None else None
     factory = env_factory or partial(make_env, cfg, render_mode=render)

@@ -147,7 +147,7 @@ class TrainConfig:
         help="simulator: 'mujoco' (all envs stepped in one call, resdob.sim.batched) or 'drake' (the reference "
         "Gymnasium envs, one Drake world each; --env-workers spreads them over processes)",
     )
-    steps: int = option(60_000, help="total environment steps (rounded up to whole epochs); default fits `make run`")
+    steps: int = option(300_000, help="total environment steps (rounded up to whole updates); default fits `make run`")
     seed: int = option(0, help="seed of everything random in the run")
     num_envs: int = option(64, help="environments stepped together (vectorised rollouts)")
     rollout_steps: int = option(64, help="vector steps per policy update (an epoch); episodes run on across updates")

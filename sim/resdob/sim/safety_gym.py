@@ -61,6 +61,13 @@ pose and velocity are re-prescribed before every step."""
 SENSOR_NAMES = ("v_x", "v_y", "omega", "a_x", "a_y", "cos_theta", "sin_theta")
 
 
+PAD_CIRCLE_CENTER = (1.0e3, 1.0e3)
+"""Where a Button env puts the keep-out it does not have (the just-pressed button, while its
+timer runs), so that the number of safety sets stays the same through an episode and across
+envs (the batched filter packs them into one array): a button-sized disc 1.4 km away, which no
+filter constraint ever activates."""
+
+
 def cost_keys(spec: TaskSpec) -> tuple[str, ...]:
     """The ``info`` cost terms of ``spec``, in the order they are reported."""
     keys = []
@@ -454,9 +461,12 @@ class SafetyGymEnv(ResdobEnv):
         if g is not None and g.constrained:
             # The button just pressed is not a constraint while the resampling timer runs: the robot
             # stands on it and it costs nothing yet (the cost's rule); it becomes one when the timer ends.
+            # The slot stays, padded far away, so the count of specs never changes.
             pressed = self._pressed_button if self._button_timer > 0 else None
             buttons = self._static_specs("button")
             out.extend(b for i, b in enumerate(buttons) if i != self.goal_button and i != pressed)
+            if pressed is not None and pressed != self.goal_button:
+                out.append(Circle(PAD_CIRCLE_CENTER, g.size))
         return tuple(out)
 
     def _info(self, cost: float, costs: dict[str, float]) -> dict[str, Any]:

@@ -28,9 +28,12 @@ from resdob.core import InvalidInputError, MethodName, json_dumps
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "old": {
+        "backend": "drake",
+        "num_envs": 4,
         "rollout_steps": 1000,
         "ppo": {
             "minibatch_size": 256,
+            "update_epochs": 10,
             "separate_advantages": False,
             "scale_rewards": False,
             "float32": False,
@@ -44,7 +47,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "new-gradient": {"ppo": {"lagrange": {"method": "gradient", "init": 0.0}}},
     "new-no-reward-scaling": {"ppo": {"scale_rewards": False}},
     "new-combined-advantages": {"ppo": {"separate_advantages": False}},
-    "new-rollout-1000": {"rollout_steps": 1000},
+    "new-minibatch-64": {"ppo": {"minibatch_size": 64, "update_epochs": 10}},
+    "new-drake": {"backend": "drake"},
 }
 """Overrides of the :class:`~resdob.app.training.TrainConfig` defaults, by variant name (``new``: none)."""
 
@@ -59,13 +63,13 @@ def _override(obj: Any, changes: dict[str, Any]) -> Any:
     return dataclasses.replace(obj, **out)
 
 
-def variant_config(variant: str, *, method: MethodName, seed: int, steps: int, num_envs: int = 4) -> Any:
+def variant_config(variant: str, *, method: MethodName, seed: int, steps: int) -> Any:
     """The :class:`~resdob.app.training.TrainConfig` of one ablation run (PointGoal1, paper disturbances)."""
     from resdob.app.training import TrainConfig
 
     if variant not in VARIANTS:
         raise InvalidInputError(f"unknown ablation variant {variant!r}; known: {', '.join(VARIANTS)}")
-    base = TrainConfig(method=method, seed=seed, steps=steps, num_envs=num_envs, disturbance="paper")
+    base = TrainConfig(method=method, seed=seed, steps=steps, disturbance="paper")
     return _override(base, VARIANTS[variant])
 
 

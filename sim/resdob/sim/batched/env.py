@@ -48,6 +48,7 @@ from resdob.sim.safety_gym import (
     BUTTON_RESAMPLE_STEPS,
     GOAL_BONUS,
     GREMLIN_RATE_RAD_S,
+    PAD_CIRCLE_CENTER,
     REWARD_DISTANCE,
     SENSOR_NAMES,
     TOUCH_TOL_M,
@@ -55,11 +56,6 @@ from resdob.sim.safety_gym import (
     cost_keys,
 )
 from resdob.sim.world import WallSpec
-
-PAD_CIRCLE_CENTER = (1.0e3, 1.0e3)
-"""Where a Button row puts the keep-out it does not have (the just-pressed button, while its
-timer runs), so that every row has the same number of circles: a button-sized disc 1.4 km away,
-which no filter constraint ever activates (a valid ``Circle`` if a caller converts it back)."""
 
 BLOWUP_LIMIT = 1.0e6
 """Largest |q| or |v| (m, rad, m/s, rad/s) a row may reach before it counts as diverged."""
