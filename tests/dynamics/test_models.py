@@ -7,7 +7,16 @@ import pinocchio as pin
 import pytest
 
 from resdob.core import InvalidInputError
-from resdob.dynamics import PLANTS, ROBOTS, CarParams, F110Params, PointParams, model_path, pinocchio_model
+from resdob.dynamics import (
+    PLANTS,
+    ROBOTS,
+    STEER_LIMIT_RAD,
+    CarParams,
+    F110Params,
+    PointParams,
+    model_path,
+    pinocchio_model,
+)
 from resdob.dynamics.sysid import excitation
 from tests.dynamics.drake_helpers import drake_plant, drake_rollout
 
@@ -49,7 +58,7 @@ def test_f110_matches_f1tenth_parameters() -> None:
         4.718,
         5.4562,
     )
-    assert (p.steer_max, p.steer_rate_max) == (0.4189, 3.2)
+    assert (p.steer_max, p.steer_rate_max) == (STEER_LIMIT_RAD, 3.2)
     assert m[2, 2] == pytest.approx(0.04712, rel=1e-9)
 
 

@@ -11,7 +11,7 @@ from pydrake.symbolic import Evaluate, Jacobian, MakeVectorContinuousVariable
 
 from resdob.core import ControlAffineModel, InvalidInputError, xdot
 from resdob.core.checks import check_model
-from resdob.dynamics import STATE_NAMES, CarNominal, F110Nominal, PointNominal
+from resdob.dynamics import STATE_NAMES, STEER_LIMIT_RAD, CarNominal, F110Nominal, PointNominal
 
 MODELS = [
     PointNominal(),
@@ -63,8 +63,8 @@ def test_f110_equations_and_steering_map() -> None:
     expected = [vx * math.cos(th), vx * math.sin(th), 2.0 * vx * u[1], 5.0 * (0.8 * u[0] - vx), 0.0, 0.0]
     np.testing.assert_allclose(xdot(m, x, u), expected, atol=1e-12)
     s_max = m.control_bounds.upper_array[1]
-    assert s_max == pytest.approx(math.tan(0.4189))
-    assert F110Nominal.steering_angle(s_max) == pytest.approx(0.4189)
+    assert s_max == pytest.approx(math.tan(STEER_LIMIT_RAD))
+    assert F110Nominal.steering_angle(s_max) == pytest.approx(STEER_LIMIT_RAD)
     assert F110Nominal.steering_input(0.2) == pytest.approx(math.tan(0.2))
 
 

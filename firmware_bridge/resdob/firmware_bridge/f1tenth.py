@@ -2,7 +2,9 @@
 
 A drive command is a speed ``v`` (m/s) and a steering angle ``δ`` (rad, positive
 left). The F1TENTH VESC driver turns them into a motor ERPM and a servo
-position; these functions are that mapping and its inverse.
+position; these functions are that mapping and its inverse. The servo figures
+are defined once in :mod:`resdob.dynamics.limits` (the simulator and the
+filter's model read the same ones) and re-exported here.
 """
 
 from __future__ import annotations
@@ -11,27 +13,21 @@ import math
 from typing import Final
 
 from resdob.core import InvalidInputError
+from resdob.dynamics.limits import (
+    SERVO_GAIN,
+    SERVO_MAX,
+    SERVO_MIN,
+    SERVO_OFFSET,
+    STEER_LIMIT_RAD,
+    STEER_MAX_RAD,
+    STEER_MIN_RAD,
+)
 
 ERPM_PER_MPS: Final = 4614.0
 """``speed_to_erpm_gain``: motor electrical RPM per m/s of car speed."""
 
-SERVO_GAIN: Final = -1.2135
-"""``steering_angle_to_servo_gain``: servo position per rad of steering."""
-
-SERVO_OFFSET: Final = 0.5304
-"""``steering_angle_to_servo_offset``: servo position for straight ahead."""
-
-SERVO_MIN: Final = 0.15
-SERVO_MAX: Final = 0.85
-
 WHEELBASE_M: Final = 0.25
 """Wheelbase from the F1TENTH odometry config."""
-
-STEER_MIN_RAD: Final = (SERVO_MAX - SERVO_OFFSET) / SERVO_GAIN
-"""Most negative (right) steering angle the servo clamp allows, ≈ −0.263 rad."""
-
-STEER_MAX_RAD: Final = (SERVO_MIN - SERVO_OFFSET) / SERVO_GAIN
-"""Most positive (left) steering angle the servo clamp allows, ≈ +0.313 rad."""
 
 
 def _finite(name: str, value: float) -> float:
@@ -61,3 +57,20 @@ def servo_to_steering(position: float) -> float:
     """Steering angle for a servo position (clamped to [0.15, 0.85] first)."""
     pos = min(SERVO_MAX, max(SERVO_MIN, _finite("servo position", position)))
     return (pos - SERVO_OFFSET) / SERVO_GAIN
+
+
+__all__ = [
+    "ERPM_PER_MPS",
+    "SERVO_GAIN",
+    "SERVO_MAX",
+    "SERVO_MIN",
+    "SERVO_OFFSET",
+    "STEER_LIMIT_RAD",
+    "STEER_MAX_RAD",
+    "STEER_MIN_RAD",
+    "WHEELBASE_M",
+    "erpm_to_speed",
+    "servo_to_steering",
+    "speed_to_erpm",
+    "steering_to_servo",
+]

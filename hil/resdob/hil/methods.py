@@ -26,7 +26,6 @@ from resdob.core import (
     option,
 )
 from resdob.dynamics import F110Nominal, F110Plant, ModelError, Wind
-from resdob.firmware_bridge import STEER_MAX_RAD, STEER_MIN_RAD
 from resdob.hil.harness import Method
 from resdob.hil.task import CommutePolicy, CommuteTask
 from resdob.learning import ResidualConfig
@@ -41,9 +40,6 @@ from resdob.methods import (
     method_spec,
 )
 from resdob.sim import arena
-
-SERVO_STEER_LIMIT = min(abs(STEER_MIN_RAD), abs(STEER_MAX_RAD))
-"""Largest symmetric steering angle the F1TENTH servo clamp can deliver (≈ 0.263 rad)."""
 
 
 @dataclass(frozen=True)
@@ -124,8 +120,8 @@ class WorldConfig:
 
 
 def nominal_model(cfg: MethodConfig) -> ControlAffineModel:
-    """The method's nominal F1/10 model: steering limited to what the servo delivers, with model error."""
-    base = F110Nominal(steer_max=SERVO_STEER_LIMIT)
+    """The method's nominal F1/10 model with model error; its limits are the car's (:mod:`resdob.dynamics.limits`)."""
+    base = F110Nominal()
     if cfg.model_error == 0:
         return base
     return ModelError(fraction=cfg.model_error, seed=cfg.model_error_seed).apply(base)

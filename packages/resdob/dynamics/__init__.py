@@ -5,7 +5,8 @@ Nominal models (what the filter believes): :class:`PointNominal`,
 on Pinocchio from the model files returned by :func:`model_path` and the pure
 force laws in :mod:`resdob.dynamics.forces`: :class:`PointPlant`,
 :class:`CarPlant`, :class:`F110Plant`, and :class:`BatchPlant` for many robots at once. Disturbances: :class:`Wind`,
-:class:`ModelError`, :func:`lumped_disturbance`. See docs/DYNAMICS.md.
+:class:`ModelError`, :func:`lumped_disturbance`. The F1/10 car's steering and speed limits, shared by
+simulator, filter and emulator: :mod:`resdob.dynamics.limits`. See docs/DYNAMICS.md.
 """
 
 from resdob.dynamics.analysis import Departure, departure
@@ -31,6 +32,7 @@ from resdob.dynamics.forces import (
     pacejka_lateral,
     point_wrench,
 )
+from resdob.dynamics.limits import STEER_LIMIT_RAD, V_CMD_MAX, V_CMD_MIN
 from resdob.dynamics.nominal import STATE_NAMES, CarNominal, F110Nominal, NominalModel, PointNominal
 from resdob.dynamics.plants import (
     FORCE_LAWS,
@@ -60,6 +62,9 @@ __all__ = [
     "ROBOTS",
     "SCALAR_OPS",
     "STATE_NAMES",
+    "STEER_LIMIT_RAD",
+    "V_CMD_MAX",
+    "V_CMD_MIN",
     "BatchPlant",
     "CarNominal",
     "CarParams",

@@ -91,9 +91,9 @@ def departure(
 SCENARIOS: dict[str, dict[str, tuple[float, float]]] = {
     "point": {"slow turn": (0.2, 0.2), "fast straight": (1.0, 0.0), "fast turn": (1.0, 1.0)},
     "car": {"slow turn": (0.2, 0.25), "fast straight": (1.0, 1.0), "fast turn": (1.0, 0.5)},
-    "f110": {"slow turn": (0.5, 0.1), "fast straight": (3.0, 0.0), "fast turn": (3.0, 0.4452)},
+    "f110": {"slow turn": (0.5, 0.1), "fast straight": (3.0, 0.0), "fast turn": (3.0, 0.2696)},
 }
-"""The manoeuvres reported in docs/DYNAMICS.md, per robot."""
+"""The manoeuvres reported in docs/DYNAMICS.md, per robot (the F1/10's fast turn at its servo lock, tan 0.263)."""
 
 
 def departure_table(duration_s: float = 2.0) -> list[tuple[str, Departure]]:

@@ -31,6 +31,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from resdob.core import InvalidInputError, option
+from resdob.dynamics.limits import STEER_LIMIT_RAD
 
 GRAVITY = 9.81
 """m/s², for normal loads (the planar world has no vertical dynamics)."""
@@ -272,7 +273,7 @@ class F110Params:
     pacejka_e: float = option(-0.5, help="Pacejka curvature factor E.")
     h_cg: float = option(0.074, help="Centre-of-mass height for longitudinal load transfer (m), F1TENTH's value.")
     v_eps: float = option(0.2, help="Slip-angle speed regularisation (m/s).")
-    steer_max: float = option(0.4189, help="Steering angle limit (rad).")
+    steer_max: float = option(STEER_LIMIT_RAD, help="Steering angle limit (rad), the servo's (resdob.dynamics.limits).")
     steer_rate_max: float = option(3.2, help="Steering rate limit (rad/s).")
     k_servo: float = option(20.0, help="Servo position-loop gain (1/s).")
     k_speed: float = option(3.0, help="VESC speed-loop gain (1/s): force = mass·k_speed·(v_cmd − v_x).")

@@ -24,6 +24,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from resdob.core import AnyArray, ControlBounds, InvalidInputError, as_state, option
+from resdob.dynamics.limits import STEER_LIMIT_RAD, V_CMD_MAX, V_CMD_MIN
 
 STATE_NAMES = ("x", "y", "theta", "v_x", "v_y", "omega")
 """The nominal state layout shared by every robot."""
@@ -263,12 +264,12 @@ class F110Nominal(_KinematicBase):
     boundary to the servo (δ = atan s).
     """
 
-    k_v1: float = option(0.953, help="Steady speed per unit speed command (m/s per m/s).")
-    k_v2: float = option(2.48, help="Speed response rate (1/s).")
-    k_omega: float = option(2.53, help="Yaw rate per unit v_x·tan(steer) (1/m); 1/wheelbase for an ideal car.")
-    steer_max: float = option(0.4189, help="Steering angle limit (rad); bounds s to ±tan(steer_max).")
-    v_cmd_min: float = option(-1.0, help="Lowest speed command (m/s).")
-    v_cmd_max: float = option(3.0, help="Highest speed command (m/s).")
+    k_v1: float = option(0.971, help="Steady speed per unit speed command (m/s per m/s).")
+    k_v2: float = option(2.424, help="Speed response rate (1/s).")
+    k_omega: float = option(2.678, help="Yaw rate per unit v_x·tan(steer) (1/m); 1/wheelbase for an ideal car.")
+    steer_max: float = option(STEER_LIMIT_RAD, help="Steering angle limit (rad); bounds s to ±tan(steer_max).")
+    v_cmd_min: float = option(V_CMD_MIN, help="Lowest speed command (m/s).")
+    v_cmd_max: float = option(V_CMD_MAX, help="Highest speed command (m/s).")
 
     name: ClassVar[str] = "F110Nominal"
     control_names: ClassVar[tuple[str, ...]] = ("c_v", "tan_delta")
