@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from resdob.core import InvalidInputError, config_from_dict, config_to_dict
@@ -31,9 +33,17 @@ OLD = {
 }
 
 
-def test_defaults_are_the_training_defaults():
+def test_defaults_are_the_training_defaults_with_the_deadlock_escape_on():
     cfg = MethodConfig()
-    assert cfg.safety == SafetyOptions() and cfg.residual == default_residual_config()
+    assert cfg.safety.circulation and not SafetyOptions().circulation
+    assert dataclasses.replace(cfg.safety, circulation=False) == SafetyOptions()
+    assert cfg.residual == default_residual_config()
+
+
+def test_logs_recorded_before_the_escape_replay_without_it():
+    data = config_to_dict(MethodConfig(method="dob-cbf"))
+    del data["safety"]["circulation"]
+    assert not method_config_from_dict(data, PERIOD_NS).safety.circulation
 
 
 def test_new_configs_round_trip_through_the_log_metadata():

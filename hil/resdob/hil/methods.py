@@ -42,6 +42,18 @@ from resdob.methods import (
 from resdob.sim import arena
 
 
+def car_safety_options() -> SafetyOptions:
+    """The car's safety options: the shared defaults with the deadlock escape on.
+
+    A kinematic bicycle stopped by the CBF in front of the hazard has no steering
+    authority (``θ̇ = k_ω·v·tan δ``); :mod:`resdob.safety.circulation` turns or
+    backs out the QP's reference so it gets past (the constraints are unchanged).
+    Logs recorded before the option existed store no ``circulation`` key and
+    replay with it off, as they were driven.
+    """
+    return SafetyOptions(circulation=True)
+
+
 @dataclass(frozen=True)
 class MethodConfig:
     """One method on the car: the robot's own settings, and the safety options every command shares."""
@@ -51,7 +63,7 @@ class MethodConfig:
     model_error: float = option(0.5, help="Relative error of the nominal model's identified parameters.")
     model_error_seed: int = option(0, help="Seed of the model-error signs.")
     v_max: float = option(1.5, help="Cruise speed of the goal-seeking policy (m/s).")
-    safety: SafetyOptions = option(factory=SafetyOptions, help=SAFETY_HELP)
+    safety: SafetyOptions = option(factory=car_safety_options, help=SAFETY_HELP)
     residual: ResidualConfig = option(factory=default_residual_config, help=RESIDUAL_HELP)
 
     def __post_init__(self) -> None:

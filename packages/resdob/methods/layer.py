@@ -32,7 +32,7 @@ from resdob.core import (
 from resdob.estimation import DisturbanceAssumptions
 from resdob.estimation import DisturbanceObserver as PCObserver
 from resdob.learning import MLPResidual, ResidualConfig
-from resdob.safety import CBFFilter, SpecBatch, method_preset
+from resdob.safety import CBFFilter, CirculationConfig, SpecBatch, method_preset
 
 
 @dataclass(frozen=True)
@@ -124,6 +124,11 @@ class SafetyOptions:
     dob_theta: float = option(5.0, help="declared bound on ‖d‖ over the estimated rows, for γ")
     gamma_cap: float = option(0.5, help="γ used while the observer has not converged (first period of an episode)")
     solver: Literal["auto", "osqp", "exact"] = option("auto", help="safety-filter QP solver")
+    circulation: bool = option(
+        False,
+        help="deadlock escape for car-like robots: the QP's reference turns clear of a circle "
+        "or backs out (resdob.safety.circulation; the constraints are unchanged)",
+    )
 
     def __post_init__(self) -> None:
         if not self.alphas or not all(math.isfinite(a) and a > 0 for a in self.alphas):
@@ -212,7 +217,12 @@ def build_safety_layer(
         residual=res,
         robust=spec.observer,
         solver=s.solver,
-        config=method_preset(spec.name, alphas=s.alphas, gamma_cap=s.gamma_cap),
+        config=method_preset(
+            spec.name,
+            alphas=s.alphas,
+            gamma_cap=s.gamma_cap,
+            circulation=CirculationConfig() if s.circulation else None,
+        ),
     )
     return SafetyLayer(
         filter=flt, observer=observer, residual=res, dob_channels=tuple(s.dob_channels) if spec.observer else ()

@@ -27,6 +27,7 @@ from resdob.safety.barriers import (
     pack_specs,
     spec_kinds,
 )
+from resdob.safety.circulation import CirculationConfig, circulate
 from resdob.safety.config import FilterConfig
 from resdob.safety.fast import fused_rows, solve_exact_2d, spec_barriers
 from resdob.safety.filter import CBFFilter
@@ -49,6 +50,7 @@ __all__ = [
     "BarrierTerms",
     "BatchFilterResult",
     "CBFFilter",
+    "CirculationConfig",
     "ConstraintSet",
     "ExactSolution",
     "FilterConfig",
@@ -63,6 +65,7 @@ __all__ = [
     "barrier",
     "barrier_terms",
     "circle_barrier",
+    "circulate",
     "detect_relative_degree",
     "expand_alphas",
     "fused_rows",

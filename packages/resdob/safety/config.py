@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from resdob.core import InvalidInputError, option
+from resdob.safety.circulation import CirculationConfig
 
 __all__ = ["FilterConfig", "SolverName"]
 
@@ -35,6 +36,9 @@ class FilterConfig:
     osqp_eps: float = option(1e-8, help="OSQP eps_abs = eps_rel.")
     osqp_max_iter: int = option(4000, help="OSQP iteration limit per solve.")
     osqp_polish: bool = option(True, help="OSQP solution polishing.")
+    circulation: CirculationConfig | None = option(
+        None, help="Deadlock escape of car-like robots: turn or back out the QP's reference (None: off)."
+    )
     fast_path: bool = option(
         True, help="Single-env filter() takes the fused float path when exact (False: always the reference path)."
     )

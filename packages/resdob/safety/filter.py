@@ -54,6 +54,7 @@ from resdob.core import (
     SafetySpec,
 )
 from resdob.safety.barriers import SpecBatch, barrier_terms, pack_specs, spec_kinds
+from resdob.safety.circulation import circulate
 from resdob.safety.config import FilterConfig, SolverName
 from resdob.safety.disturbance import resolve_disturbance, stack_estimates
 from resdob.safety.fused import FusedStep
@@ -492,15 +493,42 @@ class CBFFilter:
             raise InvalidInputError(
                 f"CBFFilter.filter: need x ({self._n},) and u ({self._m},), got {xa.shape}, {ua.shape}"
             )
+        asked = ua
+        if self.config.circulation is not None and self.config.use_cbf:
+            ua = self._circulate(xa[None, :], ua[None, :], self._pack(context.specs))[0]
         fused = self._fused
         if fused is not None:
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                 fast = fused.step(xa, ua, context, self.observer)
             if fast is not None:
-                return fast
+                return fast if ua is asked else dataclasses.replace(fast, u_nominal=asked)
         specs = self._pack(context.specs)
         res = self._core(xa[None, :], ua[None, :], specs, context.disturbance, [context.specs])
-        return res.result(0)
+        out = res.result(0)
+        return out if ua is asked else dataclasses.replace(out, u_nominal=asked)
+
+    def _circulate(self, x: FloatArray, u: FloatArray, specs: SpecBatch) -> FloatArray:
+        """The QP's reference after the deadlock escape (only finite rows are shaped; the rest pass on)."""
+        cfg = self.config.circulation
+        assert cfg is not None
+        ok = _ALL(np.isfinite(x), axis=1) & _ALL(np.isfinite(u), axis=1)
+        if not ok.any():
+            return u
+        shaped, engaged = circulate(
+            self.model,
+            cfg,
+            x[ok],
+            u[ok],
+            specs if ok.all() else SpecBatch(specs.data[ok], specs.num_circles, specs.order),
+            robot_radius=self.robot_radius,
+            position_indices=self._pidx,
+            heading_index=self.config.heading_index,
+        )
+        if not engaged.any():
+            return u
+        out = np.array(u, dtype=np.float64, copy=True)
+        out[ok] = shaped
+        return out
 
     def filter_batch(
         self,
@@ -535,7 +563,11 @@ class CBFFilter:
                 disturbance = stack_estimates([c.disturbance for c in contexts], self._n)
         if packed.num_envs != xa.shape[0]:
             raise InvalidInputError(f"filter_batch: {packed.num_envs} spec sets for {xa.shape[0]} states")
-        return self._core(xa, ua, packed, disturbance, spec_lists)
+        if self.config.circulation is None or not self.config.use_cbf:
+            return self._core(xa, ua, packed, disturbance, spec_lists)
+        shaped = self._circulate(xa, ua, packed)
+        res = self._core(xa, shaped, packed, disturbance, spec_lists)
+        return res if shaped is ua else dataclasses.replace(res, u_nominal=ua)
 
 
 def _rowdot(a: FloatArray, u: FloatArray) -> FloatArray:

@@ -1,0 +1,197 @@
+"""Deadlock escape for speed-commanded car-like robots: the QP's reference turns or backs out.
+
+A CBF-QP on a kinematic bicycle (or unicycle) deadlocks in front of a round
+obstacle: driving straight at it, the barrier's gradient is parallel to the
+heading, the steering input has no effect on ``ḣ`` (``∂ḣ/∂s ∝ n·e⊥ = 0``), the
+only way to keep ``h ≥ 0`` is to brake, and at standstill the steering has no
+authority at all (``θ̇ = k_ω·v·s``). The QP then holds the car still for as long
+as the policy keeps asking to go forward (Reis et al. 2021 show that such
+undesired equilibria are generic for CBF-QPs).
+
+This module changes only the *reference* the QP projects, never its constraints:
+
+* **collision cone** — the reference is "blocked" when the straight line along
+  its direction of travel (the heading, or its opposite for a reverse
+  reference, which is handled as the mirror image) enters a circle inflated by
+  ``margin_m`` within ``lookahead_m`` (the collision-cone test of
+  collision-cone CBFs, here used to pick the reference, not as a barrier);
+* **circulation** — a blocked reference is replaced by full steering lock away
+  from the circle (the side the circle's centre is not on; exactly head-on,
+  ``sense``) at no less than ``min_speed``, so the car turns while it still has
+  speed instead of braking straight; the QP still brakes as much as the robust
+  HOCBF needs;
+* **back out and re-plan** — when the car is blocked and either within
+  ``reverse_band_m`` of the circle and unable to turn clear at full lock (the
+  forward arc of the model's turning radius meets the inflated circle) or
+  stopped (``|v| < stall_speed``) within ``stall_band_m`` (where the HOCBF holds
+  it), the reference reverses with the opposite lock, which turns the heading
+  away while the car backs off. It keeps reversing until the forward arc clears
+  *and* the car is out of ``reverse_band_m`` — the car's own negative speed is
+  the memory, so the escape needs no hidden state and cannot flip between
+  forward and reverse at one spot — then drives forward along the arc;
+* **tangent** — beside the circle (within ``reverse_band_m``, not blocked), a
+  reference that steers towards it is straightened, so the car drives on along
+  the tangent instead of being braked against the margin (a car whose turning
+  radius exceeds the margin's cannot orbit it at the margin).
+
+Why the robust-HOCBF guarantee is untouched: the paper's forward invariance
+holds for *any* reference, because the QP enforces the robust constraint row
+``a·u ≥ b`` whatever ``u_RL`` is; this module only moves the point the QP
+projects. The constraint rows, the DOB margin ``‖∂ψ/∂x‖·γ``, the slack and the
+backup action are computed exactly as without it (see docs/SAFETY.md §5.1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from resdob.core import ControlAffineModel, FloatArray, InvalidInputError, option
+from resdob.safety.barriers import SpecBatch
+
+__all__ = ["CirculationConfig", "circulate"]
+
+
+@dataclass(frozen=True)
+class CirculationConfig:
+    """Settings of the deadlock escape (:func:`circulate`) for a ``[speed, steer]`` model."""
+
+    lookahead_m: float = option(
+        0.8, help="A forward reference is blocked when its line enters a circle this close (m)."
+    )
+    margin_m: float = option(0.1, help="Inflation of each circle for the cone and arc tests (m).")
+    reverse_band_m: float = option(0.25, help="Back out only within this barrier value of the circle (m).")
+    min_speed: float = option(0.5, help="Speed command kept while turning clear (m/s): steering needs speed.")
+    reverse_speed: float = option(0.6, help="Speed of backing out (m/s; capped by the model's reverse bound).")
+    stall_speed: float = option(0.1, help="Below this speed a blocked car counts as stalled (m/s).")
+    stall_band_m: float = option(0.25, help="A stalled blocked car within this barrier value backs out (m).")
+    sense: float = option(1.0, help="Turn when exactly head-on: +1 left, -1 right.")
+    speed_state: int = option(3, help="State index of the forward speed v_x.")
+    speed_control: int = option(0, help="Control index of the speed command.")
+    steer_control: int = option(1, help="Control index of the steering input.")
+
+    def __post_init__(self) -> None:
+        for name in (
+            "lookahead_m",
+            "margin_m",
+            "reverse_band_m",
+            "min_speed",
+            "reverse_speed",
+            "stall_speed",
+            "stall_band_m",
+        ):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise InvalidInputError(f"CirculationConfig: {name} must be finite and ≥ 0, got {v}")
+        if self.sense not in (-1.0, 1.0):
+            raise InvalidInputError(f"CirculationConfig: sense must be +1 or -1, got {self.sense}")
+        if self.speed_control == self.steer_control or min(self.speed_control, self.steer_control) < 0:
+            raise InvalidInputError("CirculationConfig: speed_control and steer_control must be two control indices")
+        if self.speed_state < 0:
+            raise InvalidInputError("CirculationConfig: speed_state must be a state index")
+
+
+def circulate(
+    model: ControlAffineModel,
+    cfg: CirculationConfig,
+    x: FloatArray,
+    u: FloatArray,
+    specs: SpecBatch,
+    *,
+    robot_radius: float,
+    position_indices: tuple[int, int],
+    heading_index: int,
+) -> tuple[FloatArray, np.ndarray]:
+    """The QP reference for ``N`` cars: ``u`` where it is not blocked, else turn or back out.
+
+    Args:
+        model: The filter's nominal model (its input matrix gives the turning radius).
+        cfg: Escape settings.
+        x: States ``(N, n)``.
+        u: References ``(N, m)`` (the policy's actions).
+        specs: Packed specs; only the circles (at their current centres) are used.
+        robot_radius: ``r_p``, m.
+        position_indices: Where ``(x, y)`` sits in the state.
+        heading_index: Where ``θ`` sits in the state.
+
+    Returns:
+        ``(u_ref, engaged)``: the shaped references and which environments were changed.
+    """
+    n_env = x.shape[0]
+    out = np.array(u, dtype=np.float64, copy=True)
+    engaged = np.zeros(n_env, dtype=bool)
+    kc = specs.num_circles
+    if kc == 0 or n_env == 0:
+        return out, engaged
+    iv, ic, isteer = cfg.speed_state, cfg.speed_control, cfg.steer_control
+    bounds = model.control_bounds
+    lo, hi = bounds.lower_array, bounds.upper_array
+    s_lim = min(-lo[isteer], hi[isteer])
+    moving = u[:, ic] != 0
+    if not (s_lim > 0 and moving.any()):
+        return out, engaged
+    # A reverse reference is the forward case mirrored: the direction of travel is θ + π, the
+    # speed and the speed command change sign, and so does the steering that turns it left.
+    back = u[:, ic] < 0
+    sign = np.where(back, -1.0, 1.0)
+    px, py = x[:, position_indices[0]], x[:, position_indices[1]]
+    th = x[:, heading_index] + np.where(back, math.pi, 0.0)
+    v = sign * x[:, iv]
+    c_ref = sign * u[:, ic]
+    c_max = np.where(back, -lo[ic], hi[ic])  # most speed in the direction of travel
+    c_rev = np.where(back, hi[ic], -lo[ic])  # most speed against it
+    ex, ey = np.cos(th), np.sin(th)
+    circles = specs.data[:, :kc, :]
+    wx, wy = circles[:, :, 0] - px[:, None], circles[:, :, 1] - py[:, None]
+    r_hit = circles[:, :, 4] + robot_radius + cfg.margin_m
+    along = wx * ex[:, None] + wy * ey[:, None]
+    cross = ex[:, None] * wy - ey[:, None] * wx  # > 0: the centre is on the left of the direction of travel
+    dist = np.hypot(wx, wy)
+    entry = along - np.sqrt(np.maximum(r_hit * r_hit - cross * cross, 0.0))
+    blocked_k = (along > 0) & (np.abs(cross) < r_hit) & ((entry < cfg.lookahead_m) | (dist < r_hit))
+    blocked_k &= moving[:, None]
+    near_k = dist - (r_hit - cfg.margin_m) < cfg.reverse_band_m
+    if not (blocked_k.any() or near_k.any()):
+        return out, engaged
+    # the most urgent circle of each env: a blocked one first, else the nearest
+    key = np.where(blocked_k, entry, np.where(near_k, 1e6 + dist, np.inf))
+    k = np.argmin(key, axis=1)
+    rows = np.arange(n_env)
+    blocked = blocked_k[rows, k]
+    c_cross, c_dist, c_r, c_along = cross[rows, k], dist[rows, k], r_hit[rows, k], along[rows, k]
+    cx, cy = circles[rows, k, 0], circles[rows, k, 1]
+    h = c_dist - (c_r - cfg.margin_m)
+    sigma = np.where(np.abs(c_cross) > 1e-9, -np.sign(c_cross), cfg.sense)  # +1: turn left
+    # steering that turns the direction of travel left, from the model's yaw column at a usable speed
+    x_turn = np.array(x, dtype=np.float64, copy=True)
+    v_turn = np.maximum(np.abs(v), max(cfg.min_speed, 1e-3))
+    x_turn[:, iv] = v_turn
+    yaw_gain = np.asarray(model.g(x_turn), dtype=np.float64)[:, heading_index, isteer]
+    left = np.where(yaw_gain >= 0, 1.0, -1.0) * sign
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = v_turn / np.abs(yaw_gain * s_lim)
+    # the arc at full lock: centre o, radius rho; clear when it misses the inflated circle or encloses it
+    ox, oy = px - sigma * rho * ey, py + sigma * rho * ex
+    d_o = np.hypot(ox - cx, oy - cy)
+    clear = np.isfinite(rho) & ((d_o >= rho + c_r) | (d_o + c_r <= rho))
+    near = h < cfg.reverse_band_m
+    stalled = (np.abs(v) < cfg.stall_speed) & (h < cfg.stall_band_m)
+    backing = v <= -cfg.stall_speed
+    # backing out continues until the arc clears and the car is out of the band (no livelock at the switch);
+    # otherwise back out when the arc cannot clear close by, or when the HOCBF has stopped the car
+    reverse = blocked & np.where(backing, ~clear | near, (near & ~clear) | stalled)
+    turn = blocked & ~reverse
+    # beside the circle (not blocked, centre abeam or ahead), a reference that turns towards it is
+    # straightened: the car drives on along the tangent instead of being braked against the margin
+    inward = np.sign(u[:, isteer] * left) == np.sign(c_cross)
+    straighten = moving & ~blocked & near & (c_along >= 0) & inward & (u[:, isteer] != 0)
+    steer_left = left * s_lim
+    out[turn, isteer] = (sigma * steer_left)[turn]
+    out[turn, ic] = (sign * np.maximum(c_ref, np.minimum(cfg.min_speed, c_max)))[turn]
+    out[reverse, isteer] = (-sigma * steer_left)[reverse]
+    out[reverse, ic] = (-sign * np.minimum(cfg.reverse_speed, np.maximum(c_rev, 0.0)))[reverse]
+    out[straighten, isteer] = 0.0
+    engaged = turn | reverse | straighten
+    return out, engaged
