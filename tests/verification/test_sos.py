@@ -96,7 +96,7 @@ def test_f110_wall_is_certified() -> None:
         geometry="wall",
         robot_radius=0.29,
         layer=0.2,
-        speed_range=(1.2, 2.0),
+        speed_range=(1.5, 2.0),
         alphas=(3.0, 3.0),
         gamma=GAMMA,
         d_hat_bound=0.1,
@@ -104,8 +104,9 @@ def test_f110_wall_is_certified() -> None:
     res = certify(sc, SosConfig(samples=300))
     assert res.certified, res.status
     assert res.psatz_degree == 4  # ℓ = v·s and the [−1, 1] scaling: no degree step needed
-    # and at 1 m/s the steering authority (k_ω v² tan δ_max ≈ 1.13) is below the margin: a counterexample
-    slow = certify(CbfScenario(**{**sc.__dict__, "speed_range": (1.0, 2.0), "name": "slow"}), SosConfig(samples=300))
+    # and at 1.2 m/s the steering authority (k_ω v² tan δ_max ≈ 1.04 at the servo's 0.263 rad) is below
+    # the margin: a counterexample
+    slow = certify(CbfScenario(**{**sc.__dict__, "speed_range": (1.2, 2.0), "name": "slow"}), SosConfig(samples=300))
     assert not slow.certified and slow.solver == "pointwise"
 
 
@@ -217,7 +218,7 @@ def test_wall_position_dhat_only_its_normal_row_is_an_indeterminate() -> None:
         geometry="wall",
         robot_radius=0.29,
         layer=0.2,
-        speed_range=(1.2, 2.0),
+        speed_range=(1.7, 2.0),
         alphas=(3.0, 3.0),
         gamma=GAMMA,
         d_hat_bound=0.1,
