@@ -303,26 +303,43 @@ def _arena_report(rdir: Path, arena: dict[str, list[tuple[Cell, dict[str, Any], 
         runs = arena.get(m)
         if not runs:
             continue
-        ct, vpt, trips = [], [], 0
+        ct, vpt, trips, whole_trips, whole_viol = [], [], 0, 0, 0
         for cell, done, d in runs:
             window_s, duration_s = cell.window_s, cell.duration_s
             end_s = float(done["result"]["end_s"])
-            tab = arena_table(read_trips(d / TRIPS_FILE), end_s=end_s, window_s=cell.window_s)
+            all_trips = read_trips(d / TRIPS_FILE)
+            tab = arena_table(all_trips, end_s=end_s, window_s=cell.window_s)
             trips += tab["trips"]
+            whole_trips += len(all_trips)
+            # every violation step of the run, also those of a trip never finished (the harness's count)
+            whole_viol += int(done["result"]["session"]["violation_steps"])
             if tab["commute_time_s"] is not None:
                 ct.append(tab["commute_time_s"])
                 vpt.append(tab["violations_per_trip"])
+        (ct_mean, ct_std), (vpt_mean, vpt_std) = _mean_std(ct), _mean_std(vpt)
         methods[m] = {
             "seeds": len(runs),
+            "seeds_with_trips": len(ct),
             "trips": trips,
-            "commute_time_s": _mean_std(ct)[0],
-            "violations_per_trip": _mean_std(vpt)[0],
+            "commute_time_s": ct_mean,
+            "commute_time_std_s": ct_std,
+            "violations_per_trip": vpt_mean,
+            "violations_per_trip_std": vpt_std,
+            "whole_run_trips": whole_trips,
+            "whole_run_violation_steps": whole_viol,
             "paper": PAPER_F110.get(m),
         }
 
     def cell_txt(m: MethodName, i: int, digits: int) -> str:
-        v = methods[m]["commute_time_s" if i == 0 else "violations_per_trip"]
-        ours = "—" if v is None or math.isnan(v) else f"{v:.{digits}f}{'s' if i == 0 else ''}"
+        r = methods[m]
+        v, sd = (
+            (r["commute_time_s"], r["commute_time_std_s"])
+            if i == 0
+            else (r["violations_per_trip"], r["violations_per_trip_std"])
+        )
+        unit = "s" if i == 0 else ""
+        spread = f" ± {sd:.{digits}f}" if r["seeds_with_trips"] > 1 and not math.isnan(sd) else ""
+        ours = "—" if v is None or math.isnan(v) else f"{v:.{digits}f}{spread}{unit}"
         p = PAPER_F110.get(m)
         paper = "n/a" if p is None else f"{p[i]:.{digits}f}{'s' if i == 0 else ''}"
         return f"{ours} (paper {paper})"
@@ -348,18 +365,42 @@ def _arena_report(rdir: Path, arena: dict[str, list[tuple[Cell, dict[str, Any], 
         "| Avg. commute time | " + " | ".join(cell_txt(m, 0, 2) for m in cols) + " |",
         "| Avg. no. of safety violations per trip | " + " | ".join(cell_txt(m, 1, 2) for m in cols) + " |",
         "| trips in window (all seeds) | " + " | ".join(str(methods[m]["trips"]) for m in cols) + " |",
+        "| seeds with trips in window | "
+        + " | ".join(f"{methods[m]['seeds_with_trips']} of {methods[m]['seeds']}" for m in cols)
+        + " |",
+        "| trips, whole run (all seeds) | " + " | ".join(str(methods[m]["whole_run_trips"]) for m in cols) + " |",
+        "| violation steps, whole run (all seeds) | "
+        + " | ".join(str(methods[m]["whole_run_violation_steps"]) for m in cols)
+        + " |",
+        "",
+        "Mean over seeds ± their standard deviation (seeds with a trip in the window).",
     ]
     (rdir / "f110.md").write_text("\n".join(lines) + "\n")
     with (rdir / "f110.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(
-            ["method", "seeds", "trips", "commute_time_s", "violations_per_trip", "paper_commute_s", "paper_violations"]
+            [
+                "method",
+                "seeds",
+                "trips",
+                "commute_time_s",
+                "violations_per_trip",
+                "paper_commute_s",
+                "paper_violations",
+                "commute_time_std_s",
+                "violations_per_trip_std",
+                "seeds_with_trips",
+                "whole_run_trips",
+                "whole_run_violation_steps",
+            ]
         )
         for m in cols:
             r, p = methods[m], PAPER_F110.get(m)
             w.writerow(
                 [m, r["seeds"], r["trips"], repr(r["commute_time_s"]), repr(r["violations_per_trip"])]
                 + ([p[0], p[1]] if p else ["", ""])
+                + [repr(r["commute_time_std_s"]), repr(r["violations_per_trip_std"]), r["seeds_with_trips"]]
+                + [r["whole_run_trips"], r["whole_run_violation_steps"]]
             )
     figs = []
     for key, ylabel, fname in (
