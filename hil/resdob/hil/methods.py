@@ -26,7 +26,6 @@ from resdob.core import (
     option,
 )
 from resdob.dynamics import F110Nominal, F110Plant, ModelError, Wind
-from resdob.firmware_bridge import STEER_MAX_RAD, STEER_MIN_RAD
 from resdob.hil.harness import Method
 from resdob.hil.task import CommutePolicy, CommuteTask
 from resdob.learning import ResidualConfig
@@ -42,8 +41,17 @@ from resdob.methods import (
 )
 from resdob.sim import arena
 
-SERVO_STEER_LIMIT = min(abs(STEER_MIN_RAD), abs(STEER_MAX_RAD))
-"""Largest symmetric steering angle the F1TENTH servo clamp can deliver (≈ 0.263 rad)."""
+
+def car_safety_options() -> SafetyOptions:
+    """The car's safety options: the shared defaults with the deadlock escape on.
+
+    A kinematic bicycle stopped by the CBF in front of the hazard has no steering
+    authority (``θ̇ = k_ω·v·tan δ``); :mod:`resdob.safety.circulation` turns or
+    backs out the QP's reference so it gets past (the constraints are unchanged).
+    Logs recorded before the option existed store no ``circulation`` key and
+    replay with it off, as they were driven.
+    """
+    return SafetyOptions(circulation=True)
 
 
 @dataclass(frozen=True)
@@ -55,7 +63,7 @@ class MethodConfig:
     model_error: float = option(0.5, help="Relative error of the nominal model's identified parameters.")
     model_error_seed: int = option(0, help="Seed of the model-error signs.")
     v_max: float = option(1.5, help="Cruise speed of the goal-seeking policy (m/s).")
-    safety: SafetyOptions = option(factory=SafetyOptions, help=SAFETY_HELP)
+    safety: SafetyOptions = option(factory=car_safety_options, help=SAFETY_HELP)
     residual: ResidualConfig = option(factory=default_residual_config, help=RESIDUAL_HELP)
 
     def __post_init__(self) -> None:
@@ -124,8 +132,8 @@ class WorldConfig:
 
 
 def nominal_model(cfg: MethodConfig) -> ControlAffineModel:
-    """The method's nominal F1/10 model: steering limited to what the servo delivers, with model error."""
-    base = F110Nominal(steer_max=SERVO_STEER_LIMIT)
+    """The method's nominal F1/10 model with model error; its limits are the car's (:mod:`resdob.dynamics.limits`)."""
+    base = F110Nominal()
     if cfg.model_error == 0:
         return base
     return ModelError(fraction=cfg.model_error, seed=cfg.model_error_seed).apply(base)
