@@ -40,8 +40,8 @@ resdob hil run --interface virtual --emulate --method res-dob-cbf --duration 8 -
 #    multiplier on (an update every 100 decisions) while RES-DOB-CBF filters it
 #    and the residual learns online. Replay re-runs observer, residual and filter.
 pre=ci/.pretrain
-resdob train --robot f110 --task arena --method ppo-lag --ppo-lagrange-fixed --steps 400 --num-envs 1 \
-  --epoch-steps 200 --episode-length 200 --out "$pre" --overwrite > /dev/null
+resdob train --robot f110 --task arena --method ppo-lag --ppo-lagrange-fixed --ppo-lagrange-init 0 --backend drake --steps 400 --num-envs 1 \
+  --rollout-steps 200 --episode-length 200 --ppo-minibatch-size 256 --ppo-update-epochs 10 --out "$pre" --overwrite > /dev/null
 resdob hil run --interface virtual --emulate --method res-dob-cbf --duration 8 --train-every 10 \
   --policy "checkpoint:$pre/last.pt" --train --update-every 100 \
   --record "$out/train_policy_res_dob_cbf.mcap"
