@@ -38,8 +38,10 @@ def test_friction_circle_never_exceeds_the_limit_and_keeps_direction(fx, fy, lim
     assert gx * fy - gy * fx == pytest.approx(0.0, abs=1e-9 * (1 + abs(fx) + abs(fy)) ** 2)
     hx, hy = clip_to_circle(fx, fy, limit)
     assert math.hypot(hx, hy) <= limit * (1 + 1e-12)
-    if math.hypot(fx, fy) <= limit:
-        assert (hx, hy) == (fx, fy)
+    if math.hypot(fx, fy) <= limit * (1 - 1e-12):
+        assert (hx, hy) == (fx, fy)  # strictly inside: untouched
+    elif math.hypot(fx, fy) <= limit:  # on the rim the magnitude's rounding may scale by 1 ulp
+        assert (hx, hy) == pytest.approx((fx, fy), rel=1e-12, abs=1e-300)
 
 
 def test_friction_circle_is_transparent_for_small_forces() -> None:

@@ -66,11 +66,12 @@ def measure_cell(cell: Cell) -> dict[str, Any]:
 
 
 def measure(
-    scale: Scale, *, workers: int = 1, updates: int = 2, arena_s: float = 10.0
+    scale: Scale, *, workers: int = 1, updates: int = 2, arena_s: float = 10.0, arena_default: float = 220.0
 ) -> tuple[Throughput, dict[str, Any]]:
     """Steps/s per (robot, task, method) measured ``workers`` at a time, and the arena's control steps/s.
 
-    Returns the :class:`Throughput` (per-method medians for cells not measured) and the raw figures.
+    Returns the :class:`Throughput` (per-method medians for cells not measured; ``arena_default``
+    control steps/s where the scale has no arena cells to measure) and the raw figures.
     """
     if workers < 1:
         raise InvalidInputError("measure: workers must be ≥ 1")
@@ -104,7 +105,7 @@ def measure(
         detail["arena"] = dict(zip(scale.methods, arena_rates, strict=True))
     thr = Throughput(
         sim_steps_per_s={m: statistics.median(v) for m, v in per_method.items()},
-        arena_steps_per_s=arena_rate if arena_rate is not None else 1.0,
+        arena_steps_per_s=arena_rate if arena_rate is not None else arena_default,
         overhead_s=statistics.median(detail["setup_s"]) + 1.0,  # + writing checkpoints and the curve
         task_steps_per_s=dict(detail["sim"]),
     )

@@ -173,7 +173,7 @@ def _paper(args: argparse.Namespace) -> dict[str, Any]:
             from resdob.app.bench.throughput import measure
 
             print(f"  measuring {scale.name}'s settings on {args.workers} processes at once ...", flush=True)
-            thr, detail = measure(scale, workers=args.workers)
+            thr, detail = measure(scale, workers=args.workers, arena_default=DEFAULT_ARENA_RATE)
             for k, v in detail["sim"].items():
                 print(f"    {k:28s} {v:7.0f} env steps/s")
             source = f"throughput measured for {scale.name} on {args.workers} processes"
@@ -270,7 +270,9 @@ def _estimate(args: argparse.Namespace) -> dict[str, Any]:
     scale = get_scale(args.scale)
     print(f"bench estimate: scale {scale.name} — {scale.description}")
     print(f"  measuring {args.updates} updates per task and method, {args.workers} at a time ...", flush=True)
-    thr, detail = measure(scale, workers=args.workers, updates=args.updates, arena_s=args.arena_seconds)
+    thr, detail = measure(
+        scale, workers=args.workers, updates=args.updates, arena_s=args.arena_seconds, arena_default=DEFAULT_ARENA_RATE
+    )
     for k, v in detail["sim"].items():
         print(f"  {k:28s} {v:7.0f} env steps/s")
     if "arena" in detail:
