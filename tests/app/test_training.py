@@ -318,3 +318,18 @@ def test_arena_pretraining_ignoring_the_hazard_gives_a_checkpoint_the_car_loads(
         agent.policy.parameters(), torch.load(tmp_path / CHECKPOINT, weights_only=False)["agent"]["policy"].values()
     ):
         assert torch.equal(a.detach(), b)
+
+
+def test_a_run_from_before_decoupled_rollouts_still_loads(tmp_path):
+    """Its config.json has epoch_steps and no backend: it ran epochs of that length on the Drake envs."""
+    import json
+
+    from resdob.core import config_to_dict
+
+    data = config_to_dict(TrainConfig(method="cbf", rollout_steps=250))
+    data.pop("rollout_steps")
+    data.pop("backend")
+    data["epoch_steps"] = 250
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    cfg = load_config(tmp_path)
+    assert (cfg.rollout_steps, cfg.backend, cfg.method) == (250, "drake", "cbf")

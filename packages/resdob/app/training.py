@@ -644,6 +644,10 @@ def load_config(run_dir: Path) -> TrainConfig:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as err:
         raise ResdobError(f"{path} is not valid JSON: {err}") from err
+    if isinstance(data, dict) and "epoch_steps" in data and "rollout_steps" not in data:
+        # a run from before rollouts were decoupled from episodes: it ran on the Drake envs
+        data = {**{k: v for k, v in data.items() if k != "epoch_steps"}, "rollout_steps": data["epoch_steps"]}
+        data.setdefault("backend", "drake")
     return config_from_dict(TrainConfig, data)
 
 
