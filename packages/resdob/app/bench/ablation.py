@@ -184,6 +184,7 @@ def _plot(curves: dict[tuple[str, str], list[list[dict[str, float]]]], path: Pat
     if not methods:
         return
     fig, axes = plt.subplots(len(methods), 2, figsize=(10, 3.2 * len(methods)), squeeze=False, constrained_layout=True)
+    color = {v: f"C{i}" for i, v in enumerate(dict.fromkeys(k[0] for k in curves))}  # one colour per variant
     for row, m in zip(axes, methods):
         for (v, mm), runs in curves.items():
             if mm != m:
@@ -192,8 +193,8 @@ def _plot(curves: dict[tuple[str, str], list[list[dict[str, float]]]], path: Pat
             steps = [runs[0][i]["steps"] for i in range(n)]
             for ax, key in zip(row, ("episode_return", "episode_cost")):
                 y = np.array([[r[i][key] for i in range(n)] for r in runs])
-                ax.plot(steps, y.mean(axis=0), label=v)
-                ax.fill_between(steps, y.min(axis=0), y.max(axis=0), alpha=0.15)
+                ax.plot(steps, y.mean(axis=0), label=v, color=color[v])
+                ax.fill_between(steps, y.min(axis=0), y.max(axis=0), alpha=0.15, color=color[v])
         row[0].set(title=f"{m}: episode return", xlabel="environment steps")
         row[1].set(title=f"{m}: episode cost", xlabel="environment steps")
         row[1].axhline(25.0, color="k", linestyle="--", linewidth=1)
