@@ -23,12 +23,8 @@ from typing import Any
 import numpy as np
 
 from resdob.core import (
-    Circle,
     ControlAffineModel,
     FloatArray,
-    HalfPlane,
-    InvalidInputError,
-    MovingCircle,
     ResdobError,
     SafetyContext,
     SafetySpec,
@@ -335,22 +331,14 @@ class PoolVecEnv:
 def spec_arrays(specs_per_env: Sequence[Sequence[SafetySpec]]) -> SpecArrays:
     """Per-env spec sequences as :class:`SpecArrays`: circles (static and moving) first, then half-planes.
 
+    :func:`resdob.safety.pack_specs` already lays the specs out in that order, ``(cx, cy, vx, vy, r)``
+    per circle and ``(nx, ny, 0, 0, offset)`` per plane; this only splits its array by kind.
+
     Raises:
-        InvalidInputError: The envs differ in how many circles or planes they have.
+        InvalidInputError: The envs differ in the kinds of specs or their order (or there is no env).
     """
-    circles = [[s for s in seq if isinstance(s, Circle | MovingCircle)] for seq in specs_per_env]
-    planes = [[s for s in seq if isinstance(s, HalfPlane)] for seq in specs_per_env]
-    n = len(circles)
-    kc, kp = (len(circles[0]), len(planes[0])) if n else (0, 0)
-    if any(len(c) != kc for c in circles) or any(len(p) != kp for p in planes):
-        raise InvalidInputError("every environment needs the same number of circles and of half-planes")
-    cc, cv, cr = np.zeros((n, kc, 2)), np.zeros((n, kc, 2)), np.zeros((n, kc))
-    pn, po = np.zeros((n, kp, 2)), np.zeros((n, kp))
-    for e in range(n):
-        for k, c in enumerate(circles[e]):
-            cc[e, k], cr[e, k] = c.center, c.radius
-            if isinstance(c, MovingCircle):
-                cv[e, k] = c.velocity
-        for k, p in enumerate(planes[e]):
-            pn[e, k], po[e, k] = p.normal, p.offset
-    return SpecArrays(cc, cv, cr, pn, po)
+    from resdob.safety import pack_specs
+
+    packed = pack_specs(specs_per_env)
+    d, kc = packed.data, packed.num_circles
+    return SpecArrays(d[:, :kc, 0:2], d[:, :kc, 2:4], d[:, :kc, 4], d[:, kc:, 0:2], d[:, kc:, 4])
