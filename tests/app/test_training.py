@@ -333,3 +333,19 @@ def test_a_run_from_before_decoupled_rollouts_still_loads(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps(data))
     cfg = load_config(tmp_path)
     assert (cfg.rollout_steps, cfg.backend, cfg.method) == (250, "drake", "cbf")
+
+
+def test_a_run_from_before_the_deadlock_escape_loads_without_it(tmp_path):
+    """Its safety options store no circulation key: it trained with the escape off, so it evaluates so."""
+    import json
+
+    from resdob.core import config_to_dict
+
+    assert TrainConfig().safety.circulation  # the default now
+    data = config_to_dict(TrainConfig(method="cbf"))
+    del data["safety"]["circulation"]
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert not load_config(tmp_path).safety.circulation
+    data["safety"]["circulation"] = True
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert load_config(tmp_path).safety.circulation

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import pytest
 
 from resdob.core import InvalidInputError, config_from_dict, config_to_dict
@@ -35,8 +33,7 @@ OLD = {
 
 def test_defaults_are_the_training_defaults_with_the_deadlock_escape_on():
     cfg = MethodConfig()
-    assert cfg.safety.circulation and not SafetyOptions().circulation
-    assert dataclasses.replace(cfg.safety, circulation=False) == SafetyOptions()
+    assert cfg.safety.circulation and cfg.safety == SafetyOptions()
     assert cfg.residual == default_residual_config()
 
 
@@ -54,7 +51,12 @@ def test_new_configs_round_trip_through_the_log_metadata():
 def test_old_logs_map_onto_the_shared_options_with_the_cars_former_defaults():
     cfg = method_config_from_dict(OLD, PERIOD_NS)
     assert cfg.safety == SafetyOptions(
-        alphas=(2.0, 2.0), dob_l_t=2.0, dob_theta=2.0, dob_period_steps=1, dob_channels=(0, 1, 2, 3, 4, 5)
+        alphas=(2.0, 2.0),
+        dob_l_t=2.0,
+        dob_theta=2.0,
+        dob_period_steps=1,
+        dob_channels=(0, 1, 2, 3, 4, 5),
+        circulation=False,
     )
     assert cfg.residual == ResidualConfig(lr=0.001, seed=3)  # every row learnt, from every state entry
     assert (cfg.method, cfg.model_error, cfg.v_max) == ("res-dob-cbf", 0.5, 1.5)

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
 
 from resdob.core import Circle, DisturbanceEstimate, HalfPlane, InvalidInputError, SafetyContext
-from resdob.dynamics import F110Nominal
+from resdob.dynamics import CarNominal, F110Nominal, PointNominal
 from resdob.safety import CBFFilter, CirculationConfig, circulate, method_preset, pack_specs
 from tests.safety.helpers import ConstantResidual
 
@@ -172,3 +173,125 @@ def test_wall_only_scene_is_not_shaped() -> None:
         heading_index=2,
     )
     assert not engaged.any() and np.array_equal(out, [[1.0, 0.0]])
+
+
+# -- robots that turn in place: the cone-edge escape ----------------------------------------------------
+
+POINT = PointNominal()
+CAR = CarNominal()
+P_HAZARD = Circle((0.0, 0.0), 0.2)
+P_RP = 0.1
+
+
+def _turn(model: Any, x: list[float], u: list[float], cfg: CirculationConfig = CFG) -> tuple[np.ndarray, bool]:
+    out, engaged = circulate(
+        model,
+        cfg,
+        np.array([x], dtype=float),
+        np.array([u], dtype=float),
+        pack_specs([(P_HAZARD,)]),
+        robot_radius=P_RP,
+        position_indices=(0, 1),
+        heading_index=2,
+    )
+    return out[0], bool(engaged[0])
+
+
+def _yaw_and_drive(model: Any, u: np.ndarray) -> tuple[float, float]:
+    g = model.g(np.zeros(6))
+    return float(g[2] @ u), float(g[3] @ u)
+
+
+@pytest.mark.parametrize("model", [POINT, CAR], ids=["point", "car"])
+def test_turn_in_place_robot_turns_towards_the_cone_edge_away_from_the_centre(model: Any) -> None:
+    forward = [0.8, 0.0] if model is POINT else [0.4, 0.4]
+    # the centre slightly to the left of the heading: turn right (yaw rate < 0), keep some forward drive
+    u, engaged = _turn(model, [-0.6, -0.05, 0.0, 0.5, 0.0, 0.0], forward)
+    yaw, drive = _yaw_and_drive(model, u)
+    assert engaged and yaw < 0 and 0 < drive < _yaw_and_drive(model, np.array(forward))[1]
+    # mirrored: the centre to the right, turn left
+    u, engaged = _turn(model, [-0.6, 0.05, 0.0, 0.5, 0.0, 0.0], forward)
+    assert engaged and _yaw_and_drive(model, u)[0] > 0
+    # exactly head-on: the configured sense
+    u, _ = _turn(model, [-0.6, 0.0, 0.0, 0.5, 0.0, 0.0], forward, CirculationConfig(sense=-1.0))
+    assert _yaw_and_drive(model, u)[0] < 0
+
+
+def test_the_cone_edge_turn_aims_at_the_tangent_of_the_inflated_circle() -> None:
+    """Heading along the computed edge (plus a hair outward) the line no longer enters the circle."""
+    x = [-0.6, -0.05, 0.0, 0.5, 0.0, 0.0]
+    cfg = CirculationConfig(turn_time_s=1.0)  # yaw rate = angle error, read back through the model's k_ω
+    u, _ = _turn(POINT, x, [0.3, 0.0], cfg)
+    err = float(POINT.g(np.zeros(6))[2] @ u)
+    r_hit = 0.2 + P_RP + cfg.turn_margin_m
+    bearing = math.atan2(0.05, 0.6)
+    assert err == pytest.approx(bearing - math.asin(r_hit / math.hypot(0.6, 0.05)), abs=1e-12)
+    out, engaged = _turn(POINT, [x[0], x[1], err - 1e-6, 0.5, 0.0, 0.0], [0.3, 0.0], cfg)
+    assert not engaged and np.array_equal(out, [0.3, 0.0])
+
+
+def test_turn_in_place_references_that_miss_pass_unchanged_and_the_box_holds() -> None:
+    for x, u in (
+        ([-0.6, 0.0, math.pi, 0.5, 0.0, 0.0], [0.8, 0.2]),  # heading away
+        ([-0.6, 0.0, 0.0, 0.5, 0.0, 0.0], [-0.5, 0.0]),  # reversing away
+        ([-0.6, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0, 1.0]),  # turning on the spot
+        ([-2.0, 0.0, 0.0, 0.5, 0.0, 0.0], [0.8, 0.0]),  # beyond the look-ahead
+        ([-0.6, 0.8, 0.0, 0.5, 0.0, 0.0], [0.8, 0.0]),  # the line passes the inflated circle
+    ):
+        out, engaged = _turn(POINT, x, u)
+        assert not engaged and np.array_equal(out, u), (x, u)
+    rng = np.random.default_rng(3)
+    for model in (POINT, CAR):
+        xs = np.column_stack(
+            [rng.uniform(-1, 1, 256), rng.uniform(-1, 1, 256), rng.uniform(-4, 4, 256), rng.uniform(-1, 1, 256)]
+            + [np.zeros(256)] * 2
+        )
+        us = rng.uniform(-1, 1, (256, 2))
+        out, engaged = circulate(
+            model,
+            CFG,
+            xs,
+            us,
+            pack_specs([(P_HAZARD,)] * 256),
+            robot_radius=P_RP,
+            position_indices=(0, 1),
+            heading_index=2,
+        )
+        assert engaged.any() and not engaged.all()
+        assert np.all(out >= -1 - 1e-12) and np.all(out <= 1 + 1e-12)
+        np.testing.assert_array_equal(out[~engaged], us[~engaged])
+
+
+def _drive_point_past_a_hazard(method: str, y0: float, heading: float) -> tuple[float, float, float]:
+    """Nominal Point (Euler, 2 ms) driven by a go-to-goal law at a goal straight behind the hazard.
+
+    Returns ``(min h, longest standstill in s, final distance to the goal)``.
+    """
+    residual = ConstantResidual((0.0,) * 6, ((0.0, 0.0),) * 6) if "res" in method else None
+    flt = CBFFilter(POINT, robot_radius=P_RP, residual=residual, config=method_preset(method, circulation=CFG))
+    goal = np.array([1.2, 0.0])
+    est = DisturbanceEstimate(0, np.zeros(6), 0.358)
+    x = np.array([-1.2, y0, heading, 0.0, 0.0, 0.0])
+    h_min, still, longest = math.inf, 0.0, 0.0
+    for k in range(1500):  # 30 s of 20 ms control steps
+        err = math.atan2(goal[1] - x[1], goal[0] - x[0]) - x[2]
+        err = (err + math.pi) % (2 * math.pi) - math.pi
+        u_rl = np.array([max(0.3, math.cos(err)), float(np.clip(3.0 * err, -1.0, 1.0))])
+        ctx = SafetyContext(specs=(P_HAZARD,), t_ns=k * 20_000_000, disturbance=est if "dob" in method else None)
+        u = flt.filter(x, u_rl, ctx).u
+        for _ in range(10):
+            x = x + 0.002 * (POINT.f(x) + POINT.g(x) @ u)
+        h_min = min(h_min, math.hypot(x[0], x[1]) - 0.2 - P_RP)
+        still = still + 0.02 if abs(x[3]) < 0.02 else 0.0
+        longest = max(longest, still)
+        if math.hypot(*(goal - x[:2])) < 0.1:
+            break
+    return h_min, longest, float(math.hypot(*(goal - x[:2])))
+
+
+@pytest.mark.parametrize("method", ["cbf", "res-dob-cbf"])
+@pytest.mark.parametrize(("y0", "heading"), [(0.0, 0.0), (0.05, 0.3), (-0.1, -0.4), (0.0, math.pi)])
+def test_a_point_driving_at_a_goal_behind_a_hazard_gets_past(method: str, y0: float, heading: float) -> None:
+    """Without the escape the filter holds it on the line to the centre; with it the Point reaches the goal."""
+    h_min, longest, left = _drive_point_past_a_hazard(method, y0, heading)
+    assert h_min >= 0.0 and longest <= 1.0 and left < 0.1, (h_min, longest, left)

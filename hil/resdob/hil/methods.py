@@ -43,15 +43,15 @@ from resdob.sim import arena
 
 
 def car_safety_options() -> SafetyOptions:
-    """The car's safety options: the shared defaults with the deadlock escape on.
+    """The car's safety options: the shared defaults (the deadlock escape on).
 
     A kinematic bicycle stopped by the CBF in front of the hazard has no steering
     authority (``θ̇ = k_ω·v·tan δ``); :mod:`resdob.safety.circulation` turns or
     backs out the QP's reference so it gets past (the constraints are unchanged).
     Logs recorded before the option existed store no ``circulation`` key and
-    replay with it off, as they were driven.
+    replay with it off, as they were driven (:func:`method_config_from_dict`).
     """
-    return SafetyOptions(circulation=True)
+    return SafetyOptions()
 
 
 @dataclass(frozen=True)
@@ -103,6 +103,9 @@ def method_config_from_dict(data: dict[str, Any], period_ns: TimeNs) -> MethodCo
         InvalidInputError: Unknown keys, or a DOB period that is not a whole number of control periods.
     """
     if "safety" in data or not any(k in data for k in ("dob_T_ms", "theta", "residual_lr")):
+        if isinstance(data.get("safety"), dict) and "circulation" not in data["safety"]:
+            # recorded before the deadlock escape existed: it drove without it
+            data = {**data, "safety": {**data["safety"], "circulation": False}}
         return config_from_dict(MethodConfig, data)
     old = dict(data)
     safety: dict[str, Any] = {new: old.pop(name) for name, new in _LEGACY_SAFETY.items() if name in old}
@@ -112,6 +115,7 @@ def method_config_from_dict(data: dict[str, Any], period_ns: TimeNs) -> MethodCo
             raise InvalidInputError(f"log: DOB period is {steps:g} control periods, not a whole number")
         safety["dob_period_steps"] = round(steps)
     safety["dob_channels"] = list(range(F110Nominal.state_dim))
+    safety["circulation"] = False  # these logs predate the deadlock escape
     residual = {k: old.pop(f"residual_{k}") for k in ("lr", "seed") if f"residual_{k}" in old}
     return config_from_dict(MethodConfig, {**old, "safety": safety, "residual": residual})
 

@@ -125,9 +125,10 @@ class SafetyOptions:
     gamma_cap: float = option(0.5, help="γ used while the observer has not converged (first period of an episode)")
     solver: Literal["auto", "osqp", "exact"] = option("auto", help="safety-filter QP solver")
     circulation: bool = option(
-        False,
-        help="deadlock escape for car-like robots: the QP's reference turns clear of a circle "
-        "or backs out (resdob.safety.circulation; the constraints are unchanged)",
+        True,
+        help="deadlock escape: the QP's reference turns towards the edge of a circle's collision cone "
+        "(robots that turn in place) or turns clear and backs out (car-like robots); "
+        "resdob.safety.circulation, the constraints are unchanged",
     )
 
     def __post_init__(self) -> None:

@@ -1,4 +1,4 @@
-"""Deadlock escape for speed-commanded car-like robots: the QP's reference turns or backs out.
+"""Deadlock escape for car-like and unicycle robots: the QP's reference turns or backs out.
 
 A CBF-QP on a kinematic bicycle (or unicycle) deadlocks in front of a round
 obstacle: driving straight at it, the barrier's gradient is parallel to the
@@ -34,6 +34,22 @@ This module changes only the *reference* the QP projects, never its constraints:
   the tangent instead of being braked against the margin (a car whose turning
   radius exceeds the margin's cannot orbit it at the margin).
 
+A robot that can turn in place (a yaw-rate input: the Point's ``[c_v, c_ω]``,
+the differential-drive Car's ``[c_l, c_r]``; detected from the model's input
+matrix at standstill) deadlocks differently: driving at a hazard the HOCBF
+brakes it onto the line to the centre, or into the band ``h ≲ γ/α_2`` where
+the robust margin ``α_1·γ`` exceeds what the drift leaves at low speed and
+no input moves ``ψ₁`` in the first instant (the QP needs slack and its row's
+direction flips with the sign of a tiny speed). It needs no reversing:
+
+* **cone edge** — a blocked reference (the same collision-cone test within
+  ``turn_lookahead_m``, circles inflated by ``turn_margin_m``, wide enough to
+  keep the robot out of that band)
+  turns towards the nearer edge of the cone at the rate ``e / turn_time_s`` and
+  keeps its speed command scaled by ``cos e``, so the robot slows, turns and
+  passes along the edge; the turn is mapped to the controls through the model's
+  input matrix, and the turn wins over the drive when the box cannot hold both.
+
 Why the robust-HOCBF guarantee is untouched: the paper's forward invariance
 holds for *any* reference, because the QP enforces the robust constraint row
 ``a·u ≥ b`` whatever ``u_RL`` is; this module only moves the point the QP
@@ -56,7 +72,7 @@ __all__ = ["CirculationConfig", "circulate"]
 
 @dataclass(frozen=True)
 class CirculationConfig:
-    """Settings of the deadlock escape (:func:`circulate`) for a ``[speed, steer]`` model."""
+    """Settings of the deadlock escape (:func:`circulate`): ``[speed, steer]`` models and turn-in-place ones."""
 
     lookahead_m: float = option(
         0.8, help="A forward reference is blocked when its line enters a circle this close (m)."
@@ -68,6 +84,17 @@ class CirculationConfig:
     stall_speed: float = option(0.1, help="Below this speed a blocked car counts as stalled (m/s).")
     stall_band_m: float = option(0.25, help="A stalled blocked car within this barrier value backs out (m).")
     sense: float = option(1.0, help="Turn when exactly head-on: +1 left, -1 right.")
+    turn_lookahead_m: float = option(
+        0.3, help="Turn-in-place robots: a reference is blocked when its line enters a circle this close (m)."
+    )
+    turn_margin_m: float = option(
+        0.2,
+        help="Turn-in-place robots: inflation of each circle for the cone test (m); it must clear the band "
+        "near a circle where the robust HOCBF cannot hold a stopped robot (≈ γ/α_2)",
+    )
+    turn_time_s: float = option(
+        0.15, help="Turn-in-place robots: time constant of the turn towards the cone's edge (s)."
+    )
     speed_state: int = option(3, help="State index of the forward speed v_x.")
     speed_control: int = option(0, help="Control index of the speed command.")
     steer_control: int = option(1, help="Control index of the steering input.")
@@ -81,6 +108,9 @@ class CirculationConfig:
             "reverse_speed",
             "stall_speed",
             "stall_band_m",
+            "turn_time_s",
+            "turn_margin_m",
+            "turn_lookahead_m",
         ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -91,6 +121,44 @@ class CirculationConfig:
             raise InvalidInputError("CirculationConfig: speed_control and steer_control must be two control indices")
         if self.speed_state < 0:
             raise InvalidInputError("CirculationConfig: speed_state must be a state index")
+        if self.turn_time_s <= 0:
+            raise InvalidInputError("CirculationConfig: turn_time_s must be > 0")
+
+
+@dataclass(frozen=True)
+class _Cone:
+    """The collision-cone test of ``N`` directions of travel against ``K`` circles, ``(N, K)`` each."""
+
+    wx: FloatArray
+    wy: FloatArray
+    r_hit: FloatArray
+    along: FloatArray
+    cross: FloatArray
+    dist: FloatArray
+    entry: FloatArray
+    blocked: np.ndarray
+
+    @classmethod
+    def of(
+        cls,
+        px: FloatArray,
+        py: FloatArray,
+        direction: FloatArray,
+        circles: FloatArray,
+        inflation: float,
+        lookahead: float,
+        moving: np.ndarray,
+    ) -> _Cone:
+        """Blocked: the line along ``direction`` enters a circle inflated by ``inflation`` within ``lookahead``."""
+        ex, ey = np.cos(direction)[:, None], np.sin(direction)[:, None]
+        wx, wy = circles[:, :, 0] - px[:, None], circles[:, :, 1] - py[:, None]
+        r_hit = circles[:, :, 4] + inflation
+        along = wx * ex + wy * ey
+        cross = ex * wy - ey * wx  # > 0: the centre is on the left of the direction of travel
+        dist = np.hypot(wx, wy)
+        entry = along - np.sqrt(np.maximum(r_hit * r_hit - cross * cross, 0.0))
+        blocked = (along > 0) & (np.abs(cross) < r_hit) & ((entry < lookahead) | (dist < r_hit)) & moving[:, None]
+        return cls(wx, wy, r_hit, along, cross, dist, entry, blocked)
 
 
 def circulate(
@@ -104,7 +172,10 @@ def circulate(
     position_indices: tuple[int, int],
     heading_index: int,
 ) -> tuple[FloatArray, np.ndarray]:
-    """The QP reference for ``N`` cars: ``u`` where it is not blocked, else turn or back out.
+    """The QP reference for ``N`` robots: ``u`` where it is not blocked, else turn (or back out).
+
+    Robots that can turn in place (see :func:`_turn_matrix`) take the cone-edge escape, the others the
+    bicycle's turn-or-back-out one.
 
     Args:
         model: The filter's nominal model (its input matrix gives the turning radius).
@@ -125,6 +196,19 @@ def circulate(
     kc = specs.num_circles
     if kc == 0 or n_env == 0:
         return out, engaged
+    m_turn = _turn_matrix(model, cfg, x, heading_index)
+    if m_turn is not None:
+        return _turn_in_place(
+            model,
+            cfg,
+            x,
+            u,
+            specs,
+            m_turn,
+            robot_radius=robot_radius,
+            position_indices=position_indices,
+            heading_index=heading_index,
+        )
     iv, ic, isteer = cfg.speed_state, cfg.speed_control, cfg.steer_control
     bounds = model.control_bounds
     lo, hi = bounds.lower_array, bounds.upper_array
@@ -144,14 +228,15 @@ def circulate(
     c_rev = np.where(back, hi[ic], -lo[ic])  # most speed against it
     ex, ey = np.cos(th), np.sin(th)
     circles = specs.data[:, :kc, :]
-    wx, wy = circles[:, :, 0] - px[:, None], circles[:, :, 1] - py[:, None]
-    r_hit = circles[:, :, 4] + robot_radius + cfg.margin_m
-    along = wx * ex[:, None] + wy * ey[:, None]
-    cross = ex[:, None] * wy - ey[:, None] * wx  # > 0: the centre is on the left of the direction of travel
-    dist = np.hypot(wx, wy)
-    entry = along - np.sqrt(np.maximum(r_hit * r_hit - cross * cross, 0.0))
-    blocked_k = (along > 0) & (np.abs(cross) < r_hit) & ((entry < cfg.lookahead_m) | (dist < r_hit))
-    blocked_k &= moving[:, None]
+    cone = _Cone.of(px, py, th, circles, robot_radius + cfg.margin_m, cfg.lookahead_m, moving)
+    r_hit, along, cross, dist, entry, blocked_k = (
+        cone.r_hit,
+        cone.along,
+        cone.cross,
+        cone.dist,
+        cone.entry,
+        cone.blocked,
+    )
     near_k = dist - (r_hit - cfg.margin_m) < cfg.reverse_band_m
     if not (blocked_k.any() or near_k.any()):
         return out, engaged
@@ -195,3 +280,107 @@ def circulate(
     out[straighten, isteer] = 0.0
     engaged = turn | reverse | straighten
     return out, engaged
+
+
+def _turn_matrix(
+    model: ControlAffineModel, cfg: CirculationConfig, x: FloatArray, heading_index: int
+) -> FloatArray | None:
+    """``M (N, 2, 2)`` mapping the two controls to ``(v̇_x, θ̇)``, when every robot can turn in place.
+
+    A unicycle with a yaw-rate input (the Point: ``θ̇ = k_ω·c_ω``; the Car:
+    ``θ̇ = k_ω·(c_r − c_l)``) has yaw authority at standstill: ``M`` evaluated at
+    ``v_x = 0`` is invertible. A bicycle (``θ̇ ∝ v``) has not; it takes the
+    turn-or-back-out escape.
+    """
+    if model.control_dim != 2:
+        return None
+    x0 = np.array(x, dtype=np.float64, copy=True)
+    x0[:, cfg.speed_state] = 0.0
+    g0 = np.asarray(model.g(x0), dtype=np.float64)
+    m = g0[:, [cfg.speed_state, heading_index], :]
+    det = m[:, 0, 0] * m[:, 1, 1] - m[:, 0, 1] * m[:, 1, 0]
+    scale = np.abs(m).reshape(m.shape[0], -1).max(axis=1)
+    if not np.all(np.abs(det) > 1e-9 * np.maximum(scale * scale, 1e-300)):
+        return None
+    return np.asarray(np.asarray(model.g(x), dtype=np.float64)[:, [cfg.speed_state, heading_index], :])
+
+
+def _turn_in_place(
+    model: ControlAffineModel,
+    cfg: CirculationConfig,
+    x: FloatArray,
+    u: FloatArray,
+    specs: SpecBatch,
+    m_turn: FloatArray,
+    *,
+    robot_radius: float,
+    position_indices: tuple[int, int],
+    heading_index: int,
+) -> tuple[FloatArray, np.ndarray]:
+    """Deadlock escape of a robot that can turn in place: steer to the collision cone's edge.
+
+    The reference's direction of travel (the heading, or its opposite when the
+    commanded speed is negative) is blocked when its line enters a circle inflated
+    by ``turn_margin_m`` within ``turn_lookahead_m``. A blocked reference keeps its speed
+    command scaled by ``cos e`` and gets the yaw rate ``e / turn_time_s`` (within
+    the box), where ``e`` is the angle from the direction of travel to the nearer
+    edge of the circle's cone (inside the inflated circle: to its tangent). So a
+    robot driving at an obstacle slows, turns to graze the cone and drives past
+    along it, instead of being braked to a stop on the line to the obstacle,
+    where no input moves ``ψ₁`` in the first instant. The turn is computed as
+    ``(v̇_x, θ̇)`` and mapped to the controls through the model's input matrix,
+    so the Point (``[c_v, c_ω]``) and the differential-drive Car (``[c_l, c_r]``)
+    share it; when the box cannot hold both, the turn wins and the drive part is
+    scaled down.
+    """
+    n_env = x.shape[0]
+    out = np.array(u, dtype=np.float64, copy=True)
+    kc = specs.num_circles
+    q = np.einsum("nij,nj->ni", m_turn, u)  # (v̇_x from the command, θ̇)
+    # the drive part's sign is the commanded direction: v̇_x = r·(k·c − v) has the sign of c at v = 0
+    m0 = m_turn[:, 0, :]
+    drive = np.einsum("ni,ni->n", m0, u)
+    moving = drive != 0
+    if not moving.any():
+        return out, np.zeros(n_env, dtype=bool)
+    back = drive < 0
+    px, py = x[:, position_indices[0]], x[:, position_indices[1]]
+    phi = x[:, heading_index] + np.where(back, math.pi, 0.0)
+    circles = specs.data[:, :kc, :]
+    cone = _Cone.of(px, py, phi, circles, robot_radius + cfg.turn_margin_m, cfg.turn_lookahead_m, moving)
+    wx, wy, r_hit, cross, dist, entry, blocked_k = (
+        cone.wx,
+        cone.wy,
+        cone.r_hit,
+        cone.cross,
+        cone.dist,
+        cone.entry,
+        cone.blocked,
+    )
+    blocked: np.ndarray = np.asarray(blocked_k.any(axis=1))
+    if not blocked.any():
+        return out, blocked
+    k = np.argmin(np.where(blocked_k, entry, np.inf), axis=1)
+    rows = np.arange(n_env)
+    c_cross, c_dist, c_r = cross[rows, k], dist[rows, k], r_hit[rows, k]
+    beta = np.arctan2(wy[rows, k], wx[rows, k])
+    half = np.arcsin(np.clip(c_r / np.maximum(c_dist, 1e-12), 0.0, 1.0))
+    sigma = np.where(np.abs(c_cross) > 1e-9, -np.sign(c_cross), cfg.sense)  # +1: pass with the centre on the right
+    err = np.mod(beta + sigma * half - phi + math.pi, 2.0 * math.pi) - math.pi
+    yaw_rate = err / cfg.turn_time_s
+    v_dot = q[:, 0] * np.maximum(np.cos(err), 0.0)
+
+    inv = np.linalg.inv(m_turn[blocked])
+    u_turn = np.einsum("nij,nj->ni", inv, np.stack([np.zeros(int(blocked.sum())), yaw_rate[blocked]], axis=1))
+    u_drive = np.einsum("nij,nj->ni", inv, np.stack([v_dot[blocked], np.zeros(int(blocked.sum()))], axis=1))
+    bounds = model.control_bounds
+    lo, hi = bounds.lower_array, bounds.upper_array
+    # the turn alone, shrunk uniformly into the box (keeps its direction), then as much drive as fits
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_scale = np.min(np.where(u_turn > hi, hi / u_turn, np.where(u_turn < lo, lo / u_turn, 1.0)), axis=1)
+    u_turn = u_turn * np.clip(t_scale, 0.0, 1.0)[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        room = np.where(u_drive > 0, (hi - u_turn) / u_drive, np.where(u_drive < 0, (lo - u_turn) / u_drive, np.inf))
+    s_drive = np.clip(np.min(room, axis=1), 0.0, 1.0)
+    out[blocked] = u_turn + s_drive[:, None] * u_drive
+    return out, blocked
