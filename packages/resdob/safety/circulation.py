@@ -336,43 +336,29 @@ def _turn_in_place(
     n_env = x.shape[0]
     out = np.array(u, dtype=np.float64, copy=True)
     kc = specs.num_circles
-    q = np.einsum("nij,nj->ni", m_turn, u)  # (v̇_x from the command, θ̇)
-    # the drive part's sign is the commanded direction: v̇_x = r·(k·c − v) has the sign of c at v = 0
-    m0 = m_turn[:, 0, :]
-    drive = np.einsum("ni,ni->n", m0, u)
+    # the drive part of v̇_x = −r·v + (M·u)_0 has the sign of the commanded direction of travel
+    drive = np.einsum("ni,ni->n", m_turn[:, 0, :], u)
     moving = drive != 0
     if not moving.any():
         return out, np.zeros(n_env, dtype=bool)
     back = drive < 0
     px, py = x[:, position_indices[0]], x[:, position_indices[1]]
     phi = x[:, heading_index] + np.where(back, math.pi, 0.0)
-    circles = specs.data[:, :kc, :]
-    cone = _Cone.of(px, py, phi, circles, robot_radius + cfg.turn_margin_m, cfg.turn_lookahead_m, moving)
-    wx, wy, r_hit, cross, dist, entry, blocked_k = (
-        cone.wx,
-        cone.wy,
-        cone.r_hit,
-        cone.cross,
-        cone.dist,
-        cone.entry,
-        cone.blocked,
-    )
-    blocked: np.ndarray = np.asarray(blocked_k.any(axis=1))
+    cone = _Cone.of(px, py, phi, specs.data[:, :kc, :], robot_radius + cfg.turn_margin_m, cfg.turn_lookahead_m, moving)
+    blocked: np.ndarray = np.asarray(cone.blocked.any(axis=1))
     if not blocked.any():
         return out, blocked
-    k = np.argmin(np.where(blocked_k, entry, np.inf), axis=1)
-    rows = np.arange(n_env)
-    c_cross, c_dist, c_r = cross[rows, k], dist[rows, k], r_hit[rows, k]
-    beta = np.arctan2(wy[rows, k], wx[rows, k])
+    b = np.flatnonzero(blocked)
+    k = np.argmin(np.where(cone.blocked[b], cone.entry[b], np.inf), axis=1)  # the nearest entry
+    c_cross, c_dist, c_r = cone.cross[b, k], cone.dist[b, k], cone.r_hit[b, k]
+    beta = np.arctan2(cone.wy[b, k], cone.wx[b, k])
     half = np.arcsin(np.clip(c_r / np.maximum(c_dist, 1e-12), 0.0, 1.0))
-    sigma = np.where(np.abs(c_cross) > 1e-9, -np.sign(c_cross), cfg.sense)  # +1: pass with the centre on the right
-    err = np.mod(beta + sigma * half - phi + math.pi, 2.0 * math.pi) - math.pi
-    yaw_rate = err / cfg.turn_time_s
-    v_dot = q[:, 0] * np.maximum(np.cos(err), 0.0)
-
-    inv = np.linalg.inv(m_turn[blocked])
-    u_turn = np.einsum("nij,nj->ni", inv, np.stack([np.zeros(int(blocked.sum())), yaw_rate[blocked]], axis=1))
-    u_drive = np.einsum("nij,nj->ni", inv, np.stack([v_dot[blocked], np.zeros(int(blocked.sum()))], axis=1))
+    sigma = np.where(np.abs(c_cross) > 1e-9, -np.sign(c_cross), cfg.sense)  # +1: turn left, centre on the right
+    err = np.mod(beta + sigma * half - phi[b] + math.pi, 2.0 * math.pi) - math.pi
+    zeros = np.zeros(b.size)
+    inv = np.linalg.inv(m_turn[b])
+    u_turn = np.einsum("nij,nj->ni", inv, np.stack([zeros, err / cfg.turn_time_s], axis=1))
+    u_drive = np.einsum("nij,nj->ni", inv, np.stack([drive[b] * np.maximum(np.cos(err), 0.0), zeros], axis=1))
     bounds = model.control_bounds
     lo, hi = bounds.lower_array, bounds.upper_array
     # the turn alone, shrunk uniformly into the box (keeps its direction), then as much drive as fits
@@ -382,5 +368,5 @@ def _turn_in_place(
     with np.errstate(divide="ignore", invalid="ignore"):
         room = np.where(u_drive > 0, (hi - u_turn) / u_drive, np.where(u_drive < 0, (lo - u_turn) / u_drive, np.inf))
     s_drive = np.clip(np.min(room, axis=1), 0.0, 1.0)
-    out[blocked] = u_turn + s_drive[:, None] * u_drive
+    out[b] = np.clip(u_turn + s_drive[:, None] * u_drive, lo, hi)  # a box without 0 in it: still inside
     return out, blocked
