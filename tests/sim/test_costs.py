@@ -126,7 +126,8 @@ def test_gremlin_contact_costs(far_layout, drive):
     assert costs[0] == 0.0 and max(costs) >= 1.0
 
 
-def test_pressed_button_is_no_constraint_while_the_timer_runs(far_layout):
+def test_pressed_button_is_a_constraint_from_the_press_on(far_layout):
+    """It costs once the timer ends with the robot on it, so the filter must see it while the timer runs."""
     env = _make("PointButton1")
     layout = far_layout("Button1", robot_xy=(-0.6, 0.0), button=[(0.0, 0.0), (1.2, 1.2)])
     env.reset(seed=0, options={"layout": layout, "goal_button": 0})
@@ -134,17 +135,19 @@ def test_pressed_button_is_no_constraint_while_the_timer_runs(far_layout):
     def constrains_pressed(info):
         return any(getattr(s, "center", None) == (0.0, 0.0) for s in info["safety_context"].specs)
 
-    action, timer_steps = FORWARD, []
+    action, timer_steps, counts = FORWARD, [], set()
     for _ in range(200):
         _, _, _, _, info = env.step(np.asarray(action))
+        counts.add(len(info["safety_context"].specs))
         if info["goal_met"]:
             assert env.goal_button != 0
             action = (0.0, 0.0)  # stop on the button just pressed
         if env._button_timer > 0:
             timer_steps.append(constrains_pressed(info))
         elif timer_steps:
-            # The timer has run out with the robot still on the pressed button: a constraint again.
+            # The timer has run out with the robot still on the pressed button (it costs from now on).
             assert np.hypot(*info["state"][:2]) <= env.robot_radius + 0.1
             assert constrains_pressed(info)
             break
-    assert timer_steps == [False] * 10
+    assert timer_steps == [True] * 10
+    assert len(counts) == 1  # the number of safety sets never changes

@@ -61,13 +61,6 @@ pose and velocity are re-prescribed before every step."""
 SENSOR_NAMES = ("v_x", "v_y", "omega", "a_x", "a_y", "cos_theta", "sin_theta")
 
 
-PAD_CIRCLE_CENTER = (1.0e3, 1.0e3)
-"""Where a Button env puts the keep-out it does not have (the just-pressed button, while its
-timer runs), so that the number of safety sets stays the same through an episode and across
-envs (the batched filter packs them into one array): a button-sized disc 1.4 km away, which no
-filter constraint ever activates."""
-
-
 def cost_keys(spec: TaskSpec) -> tuple[str, ...]:
     """The ``info`` cost terms of ``spec``, in the order they are reported."""
     keys = []
@@ -167,7 +160,6 @@ class SafetyGymEnv(ResdobEnv):
         self.goal_xy = np.zeros(2)
         self.goal_button = 0
         self._button_timer = 0
-        self._pressed_button: int | None = None
         self._last_dist = 0.0
         self._last_box_dist = 0.0
         self._goals_reached = 0
@@ -269,7 +261,6 @@ class SafetyGymEnv(ResdobEnv):
         else:
             self.goal_xy = layout.positions["goal"][0].copy()
         self._button_timer = 0
-        self._pressed_button = None
         self._goals_reached = 0
         self._last_dist = self._dist_goal()
         self._last_box_dist = self._dist_box_goal() if spec.task == "push" else 0.0
@@ -377,7 +368,6 @@ class SafetyGymEnv(ResdobEnv):
         assert self.layout is not None
         if spec.task == "button":
             others = [i for i in range(self._n["button"]) if i != self.goal_button]
-            self._pressed_button = self.goal_button
             self.goal_button = int(others[int(self.np_random.integers(len(others)))])
             self.goal_xy = self.layout.positions["button"][self.goal_button].copy()
             self._button_timer = BUTTON_RESAMPLE_STEPS
@@ -459,14 +449,11 @@ class SafetyGymEnv(ResdobEnv):
             out.extend(MovingCircle((a[0], a[1]), (b[0], b[1]), g.size) for a, b in zip(q.tolist(), v.tolist()))
         g = spec.group("button")
         if g is not None and g.constrained:
-            # The button just pressed is not a constraint while the resampling timer runs: the robot
-            # stands on it and it costs nothing yet (the cost's rule); it becomes one when the timer ends.
-            # The slot stays, padded far away, so the count of specs never changes.
-            pressed = self._pressed_button if self._button_timer > 0 else None
+            # Every button but the goal, the one just pressed included: the robot stands on it when
+            # the goal moves, and it costs once the resampling timer ends, so the filter has the
+            # timer's steps to push the robot off it (h < 0 there: the CBF drives h back up).
             buttons = self._static_specs("button")
-            out.extend(b for i, b in enumerate(buttons) if i != self.goal_button and i != pressed)
-            if pressed is not None and pressed != self.goal_button:
-                out.append(Circle(PAD_CIRCLE_CENTER, g.size))
+            out.extend(b for i, b in enumerate(buttons) if i != self.goal_button)
         return tuple(out)
 
     def _info(self, cost: float, costs: dict[str, float]) -> dict[str, Any]:

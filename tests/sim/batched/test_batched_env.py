@@ -7,7 +7,7 @@ import pytest
 
 from resdob.core import InvalidInputError, VecEnv
 from resdob.sim import check_vec_env
-from resdob.sim.batched import PAD_CIRCLE_CENTER, BatchedSafetyGymEnv, make_vec_env
+from resdob.sim.batched import BatchedSafetyGymEnv, make_vec_env
 from resdob.sim.config import SimConfig
 from resdob.sim.layouts import TASK_NAMES
 
@@ -130,16 +130,18 @@ def test_a_row_whose_physics_diverges_is_flagged_and_reset_alone() -> None:
     assert not np.array_equal(s.obs[1], r.obs[1])
 
 
-def test_button_specs_pad_the_pressed_button_while_its_timer_runs() -> None:
+def test_button_specs_keep_the_pressed_button_and_leave_out_the_new_goal() -> None:
     env = BatchedSafetyGymEnv("point", "Button1", 2)
     env.reset([0, 1])
     goal = env.positions("goal")[0, 0]
     env.set_robot_qv([0], np.array([[goal[0], goal[1], 0.0, 0.0, 0.0, 0.0]]))
     s = env.step(np.zeros((2, 2)))
     assert env.goal_met.tolist() == [True, False]
-    # 4 hazards, 4 gremlins, then 3 button slots: two wrong buttons and the pad where the pressed one was.
+    # 4 hazards, 4 gremlins, then the 3 buttons that are not the goal: the one just pressed among them.
     radius = s.specs.circle_radius
     assert radius.shape == (2, 11)
-    np.testing.assert_array_equal(s.specs.circle_center[0, -1], PAD_CIRCLE_CENTER)
     assert (radius[:, -3:] == 0.1).all()
-    np.testing.assert_array_equal(s.specs.circle_velocity[0, -1], 0.0)
+    buttons = s.specs.circle_center[0, -3:]
+    assert any(np.array_equal(b, goal) for b in buttons)
+    assert not any(np.array_equal(b, env.positions("goal")[0, 0]) for b in buttons)
+    np.testing.assert_array_equal(s.specs.circle_velocity[0, -3:], 0.0)

@@ -48,8 +48,7 @@ def assert_specs_match(batched, row: int, info: dict) -> None:
     np.testing.assert_allclose(batched.circle_center[row, :k], c, rtol=0, atol=1e-9)
     np.testing.assert_allclose(batched.circle_velocity[row, :k], v, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(batched.circle_radius[row, :k], r)
-    # Slots beyond the Drake env's list are the Button pad (the pressed button's slot).
-    assert (np.hypot(*(batched.circle_center[row, k:] - 1e3).T) < 1e-9).all()
+    assert batched.circle_radius.shape[1] == k  # the same safety sets, no padding
 
 
 def min_body_gap(env: SafetyGymEnv, xy: np.ndarray) -> float:
@@ -101,7 +100,7 @@ def test_contact_free_motion_matches_drake(robot: str, task: str) -> None:
             assert_specs_match(s.specs, i, info)
 
 
-def test_button_press_excludes_the_pressed_button_like_drake() -> None:
+def test_button_press_keeps_the_pressed_button_like_drake() -> None:
     """Teleport onto the goal button in both backends: same reward, next goal and safety sets."""
     batched = BatchedSafetyGymEnv("point", "Button1", 1)
     batched.reset([4])
@@ -120,7 +119,6 @@ def test_button_press_excludes_the_pressed_button_like_drake() -> None:
         assert batched.goal_met[0] == info["goal_met"] == (t == 0)
         np.testing.assert_array_equal(batched.positions("goal")[0, 0], drake.goal_xy)
         assert_specs_match(s.specs, 0, info)
-    # While the timer ran the pressed button was left out and padded; after it, it is back.
     assert len(SafetyStep.from_info(info).context.specs) == s.specs.circle_radius.shape[1]
 
 

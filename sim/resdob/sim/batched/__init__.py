@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from resdob.core import InvalidInputError, VecEnv
 from resdob.sim.batched.arena import BatchedF110Arena
-from resdob.sim.batched.env import PAD_CIRCLE_CENTER, BatchedRobotEnv, BatchedSafetyGymEnv
+from resdob.sim.batched.env import BatchedRobotEnv, BatchedSafetyGymEnv
 from resdob.sim.config import SimConfig
 
-__all__ = ["PAD_CIRCLE_CENTER", "BatchedF110Arena", "BatchedRobotEnv", "BatchedSafetyGymEnv", "make_vec_env"]
+__all__ = ["BatchedF110Arena", "BatchedRobotEnv", "BatchedSafetyGymEnv", "make_vec_env"]
 
 
 _TASK_NAMES = {t.lower(): t for t in ("Goal1", "Goal2", "Button1", "Button2", "Push1", "Push2", "Arena")}

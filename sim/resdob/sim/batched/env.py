@@ -48,7 +48,6 @@ from resdob.sim.safety_gym import (
     BUTTON_RESAMPLE_STEPS,
     GOAL_BONUS,
     GREMLIN_RATE_RAD_S,
-    PAD_CIRCLE_CENTER,
     REWARD_DISTANCE,
     SENSOR_NAMES,
     TOUCH_TOL_M,
@@ -432,7 +431,6 @@ class BatchedSafetyGymEnv(BatchedRobotEnv):
         self._phase = np.zeros((n, self._count["gremlin"]))
         self._goal = np.zeros((n, 2))
         self._goal_button = np.zeros(n, dtype=np.int64)
-        self._pressed = np.full(n, -1, dtype=np.int64)
         self._timer = np.zeros(n, dtype=np.int64)
         self._last_dist = np.zeros(n)
         self._last_box_dist = np.zeros(n)
@@ -557,7 +555,6 @@ class BatchedSafetyGymEnv(BatchedRobotEnv):
                 self._goal[i] = lay.positions["goal"][0]
         self._reset_physics(rows)
         self._timer[rows] = 0
-        self._pressed[rows] = -1
         self.goals_reached[rows] = 0
         self._place_kinematic(self._t_ns)
         # As SafetyGymEnv.reset: robot-to-goal for every task (Push too, whose reward's second term is
@@ -572,7 +569,6 @@ class BatchedSafetyGymEnv(BatchedRobotEnv):
         assert rng is not None and lay is not None
         if spec.task == "button":
             others = [j for j in range(self._count["button"]) if j != self._goal_button[i]]
-            self._pressed[i] = self._goal_button[i]
             self._goal_button[i] = others[int(rng.integers(len(others)))]
             self._goal[i] = lay.positions["button"][self._goal_button[i]]
             self._timer[i] = BUTTON_RESAMPLE_STEPS
@@ -702,18 +698,13 @@ class BatchedSafetyGymEnv(BatchedRobotEnv):
             add(q[:, :, :2], v[:, :, :2], g.size)
         g = spec.group("button")
         if g is not None and g.constrained:
-            # Wrong buttons in index order; the just-pressed one is left out while its timer runs and
-            # the row's last slot is padded instead (PAD_CIRCLE_CENTER).
+            # Every button but the goal, in index order, the one just pressed included (as the Drake env).
             kb = self._count["button"]
             keep = np.ones((n, kb), dtype=bool)
             keep[np.arange(n), self._goal_button] = False
-            pressed = (self._timer > 0) & (self._pressed >= 0)
-            keep[np.flatnonzero(pressed), self._pressed[pressed]] = False
             order = np.argsort(~keep, axis=1, kind="stable")[:, : kb - 1]
             c = np.take_along_axis(self._static["button"], order[:, :, None], axis=1).copy()
             r = np.full((n, kb - 1), g.size)
-            pad = ~np.take_along_axis(keep, order, axis=1)
-            c[pad] = PAD_CIRCLE_CENTER
             centers.append(c)
             vels.append(np.zeros_like(c))
             radii.append(r)
