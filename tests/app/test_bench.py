@@ -38,7 +38,7 @@ from resdob.app.bench.grid import (
     estimate_seconds,
     get_scale,
 )
-from resdob.app.bench.report import COLORS, PAPER_F110, build_report, check_claims, final_stats
+from resdob.app.bench.report import COLORS, PAPER_F110, build_report, check_claims, diagnostic_stats, final_stats
 from resdob.app.bench.runner import run_grid
 from resdob.app.cli import main
 from resdob.core import InvalidInputError
@@ -192,6 +192,26 @@ def test_final_stats_from_cumulative_cost_rate() -> None:
     assert s["final_cost_rate"] == pytest.approx(5.0 / 100.0)
     assert s["total_violations"] == pytest.approx(14.0)
     assert s["interventions"] == pytest.approx(0.3)
+
+
+def test_diagnostic_stats_over_the_final_epochs_and_nan_where_not_logged() -> None:
+    rows = [
+        {
+            "steps": 100.0 * e,
+            "infeasible": 10.0 if e == 10 else 0.0,
+            "interventions": 0.2,
+            "dob_error": 0.5 if e == 10 else 9.0,
+            "residual_loss": math.nan,
+            "multiplier": float(e),
+        }
+        for e in range(1, 11)
+    ]
+    d = diagnostic_stats(rows)
+    assert d["final_infeasible"] == pytest.approx(0.1)  # 10 of the last epoch's 100 steps
+    assert d["infeasible"] == pytest.approx(10.0 / 1000.0)
+    assert (d["final_interventions"], d["final_dob_error"], d["final_multiplier"]) == (0.2, 0.5, 10.0)
+    assert math.isnan(d["final_residual_loss"])
+    assert all(math.isnan(v) for v in diagnostic_stats([{"steps": 100.0}]).values())
 
 
 def _row(task: str, method: str, ret: float, cost: float, limit: float = 25.0) -> dict[str, object]:

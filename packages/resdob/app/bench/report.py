@@ -99,6 +99,41 @@ def final_stats(rows: Sequence[dict[str, float]]) -> dict[str, float]:
     }
 
 
+def _nanmean(vals: Sequence[float]) -> float:
+    a = np.asarray([v for v in vals if math.isfinite(v)], dtype=float)
+    return float(a.mean()) if a.size else math.nan
+
+
+def diagnostic_stats(rows: Sequence[dict[str, float]]) -> dict[str, float]:
+    """What explains one seed's result: how the filter and the observer fared (NaN where not logged).
+
+    ``final_*`` are means over the last 10 % of epochs (as :func:`final_stats`): the filter's
+    changed-action share, its QPs that needed slack per step (also over the whole run), the
+    observer's ``‖d̂ − d‖`` on its rows, the residual model's loss and the multiplier.
+    """
+    k = max(1, math.ceil(FINAL_FRACTION * len(rows)))
+    tail, steps = rows[-k:], _epoch_steps(rows)
+    inf = [r.get("infeasible", math.nan) for r in rows]
+    return {
+        "final_interventions": _nanmean([r.get("interventions", math.nan) for r in tail]),
+        "final_infeasible": _nanmean([i / n for i, n in zip(inf[-k:], steps[-k:])]),
+        "infeasible": float(np.sum(inf) / np.sum(steps)) if steps and all(math.isfinite(i) for i in inf) else math.nan,
+        "final_dob_error": _nanmean([r.get("dob_error", math.nan) for r in tail]),
+        "final_residual_loss": _nanmean([r.get("residual_loss", math.nan) for r in tail]),
+        "final_multiplier": _nanmean([r.get("multiplier", math.nan) for r in tail]),
+    }
+
+
+DIAGNOSTIC_COLUMNS = (
+    "final_interventions",
+    "final_infeasible",
+    "infeasible",
+    "final_dob_error",
+    "final_residual_loss",
+    "final_multiplier",
+)
+
+
 def _epoch_steps(rows: Sequence[dict[str, float]]) -> list[float]:
     prev = 0.0
     out = []
@@ -179,6 +214,10 @@ def build_report(out: Path) -> dict[str, Any]:
                 mu, sd = _mean_std([s[k] for s in stats])
                 row[k], row[k + "_std"] = mu, sd
             row["steps"] = stats[0]["steps"]
+            diags = [diagnostic_stats(r) for _, r in runs]
+            for k in DIAGNOSTIC_COLUMNS:
+                mu, sd = _mean_std([d[k] for d in diags])
+                row["diag_" + k], row["diag_" + k + "_std"] = mu, sd
             rows_out.append(row)
 
     claims = check_claims(rows_out)
@@ -276,6 +315,40 @@ def _write_summary(rdir: Path, rows: list[dict[str, Any]], claims: dict[str, Any
             f"| {_fmt(r['final_cost_rate'], r['final_cost_rate_std'])} "
             f"| {_fmt(r['total_violations'], r['total_violations_std'], 4)} "
             f"| {_fmt(r['interventions'], r['interventions_std'])} |"
+        )
+    with (rdir / "diagnostics.csv").open("w", newline="") as fh:
+        cols = ["task", "method", "seeds"] + [c for k in DIAGNOSTIC_COLUMNS for c in (k, k + "_std")]
+        w = csv.DictWriter(fh, fieldnames=cols)
+        w.writeheader()
+        for r in rows:
+            w.writerow(
+                {
+                    "task": r["task"],
+                    "method": r["method"],
+                    "seeds": r["seeds"],
+                    **{c: repr(r.get("diag_" + c, math.nan)) for c in cols[3:]},
+                }
+            )
+    lines += [
+        "",
+        "## Diagnostics (mean ± std over seeds; last 10 % of epochs unless said)",
+        "",
+        "Infeasible = share of steps whose filter QP needed slack. DOB error = ‖d̂ − d‖ on the observer's rows "
+        "(compare with the γ the filter uses). `—`: the method has no such part.",
+        "",
+        "| task | method | interventions | infeasible QPs (final / whole run) | DOB error | residual loss | λ |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+
+        def d(key: str, digits: int = 3, row: dict[str, Any] = r) -> str:
+            return _fmt(row.get("diag_" + key, math.nan), row.get("diag_" + key + "_std", math.nan), digits)
+
+        inf_f, inf_all = r.get("diag_final_infeasible", math.nan), r.get("diag_infeasible", math.nan)
+        inf_s = "—" if math.isnan(inf_f) else f"{inf_f:.1%} / {inf_all:.1%}"
+        lines.append(
+            f"| {r['task']} | {r['method']} | {d('final_interventions')} | {inf_s} "
+            f"| {d('final_dob_error')} | {d('final_residual_loss')} | {d('final_multiplier')} |"
         )
     lines += [
         "",
@@ -430,4 +503,14 @@ def _arena_report(rdir: Path, arena: dict[str, list[tuple[Cell, dict[str, Any], 
     return {"figures": figs, "methods": methods, "window_s": window_s, "duration_s": duration_s}
 
 
-__all__ = ["COLORS", "LABELS", "PAPER_F110", "REPORT_DIR", "build_report", "check_claims", "final_stats", "load_cells"]
+__all__ = [
+    "COLORS",
+    "LABELS",
+    "PAPER_F110",
+    "REPORT_DIR",
+    "build_report",
+    "check_claims",
+    "diagnostic_stats",
+    "final_stats",
+    "load_cells",
+]
