@@ -21,14 +21,22 @@ S_LIM = math.tan(MODEL.steer_max)
 CFG = CirculationConfig()
 
 
-def _shape(x: list[float], u: list[float], cfg: CirculationConfig = CFG) -> tuple[np.ndarray, bool]:
+def _shape(
+    x: list[float],
+    u: list[float],
+    cfg: CirculationConfig = CFG,
+    *,
+    model: Any = MODEL,
+    specs: tuple[Any, ...] = SPECS,
+    robot_radius: float = R_P,
+) -> tuple[np.ndarray, bool]:
     out, engaged = circulate(
-        MODEL,
+        model,
         cfg,
         np.array([x], dtype=float),
         np.array([u], dtype=float),
-        pack_specs([SPECS]),
-        robot_radius=R_P,
+        pack_specs([specs]),
+        robot_radius=robot_radius,
         position_indices=(0, 1),
         heading_index=2,
     )
@@ -184,17 +192,7 @@ P_RP = 0.1
 
 
 def _turn(model: Any, x: list[float], u: list[float], cfg: CirculationConfig = CFG) -> tuple[np.ndarray, bool]:
-    out, engaged = circulate(
-        model,
-        cfg,
-        np.array([x], dtype=float),
-        np.array([u], dtype=float),
-        pack_specs([(P_HAZARD,)]),
-        robot_radius=P_RP,
-        position_indices=(0, 1),
-        heading_index=2,
-    )
-    return out[0], bool(engaged[0])
+    return _shape(x, u, cfg, model=model, specs=(P_HAZARD,), robot_radius=P_RP)
 
 
 def _yaw_and_drive(model: Any, u: np.ndarray) -> tuple[float, float]:

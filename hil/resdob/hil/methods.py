@@ -38,6 +38,7 @@ from resdob.methods import (
     build_safety_layer,
     default_residual_config,
     method_spec,
+    stored_safety_options,
 )
 from resdob.sim import arena
 
@@ -103,9 +104,8 @@ def method_config_from_dict(data: dict[str, Any], period_ns: TimeNs) -> MethodCo
         InvalidInputError: Unknown keys, or a DOB period that is not a whole number of control periods.
     """
     if "safety" in data or not any(k in data for k in ("dob_T_ms", "theta", "residual_lr")):
-        if isinstance(data.get("safety"), dict) and "circulation" not in data["safety"]:
-            # recorded before the deadlock escape existed: it drove without it
-            data = {**data, "safety": {**data["safety"], "circulation": False}}
+        if isinstance(data.get("safety"), dict):
+            data = {**data, "safety": stored_safety_options(data["safety"])}
         return config_from_dict(MethodConfig, data)
     old = dict(data)
     safety: dict[str, Any] = {new: old.pop(name) for name, new in _LEGACY_SAFETY.items() if name in old}
@@ -115,9 +115,8 @@ def method_config_from_dict(data: dict[str, Any], period_ns: TimeNs) -> MethodCo
             raise InvalidInputError(f"log: DOB period is {steps:g} control periods, not a whole number")
         safety["dob_period_steps"] = round(steps)
     safety["dob_channels"] = list(range(F110Nominal.state_dim))
-    safety["circulation"] = False  # these logs predate the deadlock escape
     residual = {k: old.pop(f"residual_{k}") for k in ("lr", "seed") if f"residual_{k}" in old}
-    return config_from_dict(MethodConfig, {**old, "safety": safety, "residual": residual})
+    return config_from_dict(MethodConfig, {**old, "safety": stored_safety_options(safety), "residual": residual})
 
 
 @dataclass(frozen=True)

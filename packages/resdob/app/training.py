@@ -93,6 +93,7 @@ from resdob.methods import (
     build_safety_layer,
     default_residual_config,
     method_spec,
+    stored_safety_options,
 )
 from resdob.safety import SpecBatch
 
@@ -648,9 +649,8 @@ def load_config(run_dir: Path) -> TrainConfig:
         # a run from before rollouts were decoupled from episodes: it ran on the Drake envs
         data = {**{k: v for k, v in data.items() if k != "epoch_steps"}, "rollout_steps": data["epoch_steps"]}
         data.setdefault("backend", "drake")
-    if isinstance(data, dict) and isinstance(data.get("safety"), dict) and "circulation" not in data["safety"]:
-        # a run from before the deadlock escape existed trained without it
-        data = {**data, "safety": {**data["safety"], "circulation": False}}
+    if isinstance(data, dict) and isinstance(data.get("safety"), dict):
+        data = {**data, "safety": stored_safety_options(data["safety"])}
     return config_from_dict(TrainConfig, data)
 
 

@@ -24,6 +24,7 @@ from resdob.methods.layer import (
     build_safety_layer,
     default_residual_config,
     method_spec,
+    stored_safety_options,
 )
 
 __all__ = [
@@ -39,4 +40,5 @@ __all__ = [
     "build_safety_layer",
     "default_residual_config",
     "method_spec",
+    "stored_safety_options",
 ]

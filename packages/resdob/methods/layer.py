@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 from resdob.core import (
     METHOD_NAMES,
@@ -142,6 +142,15 @@ class SafetyOptions:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"SafetyOptions: {name} must be finite and ≥ 0, got {v}")
+
+
+def stored_safety_options(safety: dict[str, Any]) -> dict[str, Any]:
+    """Safety options read back from a run or a log, with what they ran with filled in.
+
+    ``circulation`` did not exist (and was off) before the deadlock escape; its
+    default is now on, so a stored dict without the key must replay with it off.
+    """
+    return safety if "circulation" in safety else {**safety, "circulation": False}
 
 
 @dataclass

@@ -127,8 +127,13 @@ class CirculationConfig:
 
 @dataclass(frozen=True)
 class _Cone:
-    """The collision-cone test of ``N`` directions of travel against ``K`` circles, ``(N, K)`` each."""
+    """The collision-cone test of ``N`` directions of travel against ``K`` circles, ``(N, K)`` each.
 
+    ``ex``, ``ey`` are the unit directions of travel, ``(N,)``.
+    """
+
+    ex: FloatArray
+    ey: FloatArray
     wx: FloatArray
     wy: FloatArray
     r_hit: FloatArray
@@ -150,15 +155,15 @@ class _Cone:
         moving: np.ndarray,
     ) -> _Cone:
         """Blocked: the line along ``direction`` enters a circle inflated by ``inflation`` within ``lookahead``."""
-        ex, ey = np.cos(direction)[:, None], np.sin(direction)[:, None]
+        ex, ey = np.cos(direction), np.sin(direction)
         wx, wy = circles[:, :, 0] - px[:, None], circles[:, :, 1] - py[:, None]
         r_hit = circles[:, :, 4] + inflation
-        along = wx * ex + wy * ey
-        cross = ex * wy - ey * wx  # > 0: the centre is on the left of the direction of travel
+        along = wx * ex[:, None] + wy * ey[:, None]
+        cross = ex[:, None] * wy - ey[:, None] * wx  # > 0: the centre is on the left of the direction of travel
         dist = np.hypot(wx, wy)
         entry = along - np.sqrt(np.maximum(r_hit * r_hit - cross * cross, 0.0))
         blocked = (along > 0) & (np.abs(cross) < r_hit) & ((entry < lookahead) | (dist < r_hit)) & moving[:, None]
-        return cls(wx, wy, r_hit, along, cross, dist, entry, blocked)
+        return cls(ex, ey, wx, wy, r_hit, along, cross, dist, entry, blocked)
 
 
 def circulate(
@@ -226,17 +231,10 @@ def circulate(
     c_ref = sign * u[:, ic]
     c_max = np.where(back, -lo[ic], hi[ic])  # most speed in the direction of travel
     c_rev = np.where(back, hi[ic], -lo[ic])  # most speed against it
-    ex, ey = np.cos(th), np.sin(th)
     circles = specs.data[:, :kc, :]
     cone = _Cone.of(px, py, th, circles, robot_radius + cfg.margin_m, cfg.lookahead_m, moving)
-    r_hit, along, cross, dist, entry, blocked_k = (
-        cone.r_hit,
-        cone.along,
-        cone.cross,
-        cone.dist,
-        cone.entry,
-        cone.blocked,
-    )
+    ex, ey, r_hit, along, cross = cone.ex, cone.ey, cone.r_hit, cone.along, cone.cross
+    dist, entry, blocked_k = cone.dist, cone.entry, cone.blocked
     near_k = dist - (r_hit - cfg.margin_m) < cfg.reverse_band_m
     if not (blocked_k.any() or near_k.any()):
         return out, engaged

@@ -99,11 +99,6 @@ def final_stats(rows: Sequence[dict[str, float]]) -> dict[str, float]:
     }
 
 
-def _nanmean(vals: Sequence[float]) -> float:
-    a = np.asarray([v for v in vals if math.isfinite(v)], dtype=float)
-    return float(a.mean()) if a.size else math.nan
-
-
 def diagnostic_stats(rows: Sequence[dict[str, float]]) -> dict[str, float]:
     """What explains one seed's result: how the filter and the observer fared (NaN where not logged).
 
@@ -115,12 +110,12 @@ def diagnostic_stats(rows: Sequence[dict[str, float]]) -> dict[str, float]:
     tail, steps = rows[-k:], _epoch_steps(rows)
     inf = [r.get("infeasible", math.nan) for r in rows]
     return {
-        "final_interventions": _nanmean([r.get("interventions", math.nan) for r in tail]),
-        "final_infeasible": _nanmean([i / n for i, n in zip(inf[-k:], steps[-k:])]),
+        "final_interventions": _finite_mean([r.get("interventions", math.nan) for r in tail]),
+        "final_infeasible": _finite_mean([i / n for i, n in zip(inf[-k:], steps[-k:])]),
         "infeasible": float(np.sum(inf) / np.sum(steps)) if steps and all(math.isfinite(i) for i in inf) else math.nan,
-        "final_dob_error": _nanmean([r.get("dob_error", math.nan) for r in tail]),
-        "final_residual_loss": _nanmean([r.get("residual_loss", math.nan) for r in tail]),
-        "final_multiplier": _nanmean([r.get("multiplier", math.nan) for r in tail]),
+        "final_dob_error": _finite_mean([r.get("dob_error", math.nan) for r in tail]),
+        "final_residual_loss": _finite_mean([r.get("residual_loss", math.nan) for r in tail]),
+        "final_multiplier": _finite_mean([r.get("multiplier", math.nan) for r in tail]),
     }
 
 
@@ -149,6 +144,11 @@ def _mean_std(vals: Sequence[Any]) -> tuple[float, float]:
     if a.size == 0:
         return math.nan, math.nan
     return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
+
+
+def _finite_mean(vals: Sequence[Any]) -> float:
+    """Mean of the finite values (NaN when there are none)."""
+    return _mean_std(vals)[0]
 
 
 def _fmt(mean: float, std: float, digits: int = 3) -> str:
