@@ -293,3 +293,21 @@ def test_a_point_driving_at_a_goal_behind_a_hazard_gets_past(method: str, y0: fl
     """Without the escape the filter holds it on the line to the centre; with it the Point reaches the goal."""
     h_min, longest, left = _drive_point_past_a_hazard(method, y0, heading)
     assert h_min >= 0.0 and longest <= 1.0 and left < 0.1, (h_min, longest, left)
+
+
+class _PointLosingAuthority(PointNominal):
+    """A Point whose yaw input vanishes at ``v_x = 1``: it turns in place, but not at that speed."""
+
+    def g(self, x: Any) -> Any:
+        x = np.asarray(x, dtype=float)
+        out = np.array(super().g(x), dtype=float)
+        out[..., 2, 1] *= 1.0 - x[..., 3]
+        return out
+
+
+def test_a_model_singular_at_the_state_takes_the_bicycle_escape_instead_of_failing() -> None:
+    model = _PointLosingAuthority()
+    out, _ = _turn(model, [-0.6, 0.0, 0.0, 1.0, 0.0, 0.0], [0.8, 0.0])
+    assert np.all(np.isfinite(out))
+    u, engaged = _turn(model, [-0.6, -0.05, 0.0, 0.5, 0.0, 0.0], [0.8, 0.0])  # invertible here: cone edge
+    assert engaged and _yaw_and_drive(POINT, u)[0] < 0

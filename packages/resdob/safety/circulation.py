@@ -253,12 +253,13 @@ def circulate(
     x_turn[:, iv] = v_turn
     yaw_gain = np.asarray(model.g(x_turn), dtype=np.float64)[:, heading_index, isteer]
     left = np.where(yaw_gain >= 0, 1.0, -1.0) * sign
+    # the arc at full lock: centre o, radius rho; clear when it misses the inflated circle or encloses it
+    # (no yaw authority: rho = inf, the arc is NaN and never clear)
     with np.errstate(divide="ignore", invalid="ignore"):
         rho = v_turn / np.abs(yaw_gain * s_lim)
-    # the arc at full lock: centre o, radius rho; clear when it misses the inflated circle or encloses it
-    ox, oy = px - sigma * rho * ey, py + sigma * rho * ex
-    d_o = np.hypot(ox - cx, oy - cy)
-    clear = np.isfinite(rho) & ((d_o >= rho + c_r) | (d_o + c_r <= rho))
+        ox, oy = px - sigma * rho * ey, py + sigma * rho * ex
+        d_o = np.hypot(ox - cx, oy - cy)
+        clear = np.isfinite(rho) & ((d_o >= rho + c_r) | (d_o + c_r <= rho))
     near = h < cfg.reverse_band_m
     stalled = (np.abs(v) < cfg.stall_speed) & (h < cfg.stall_band_m)
     backing = v <= -cfg.stall_speed
@@ -292,15 +293,20 @@ def _turn_matrix(
     """
     if model.control_dim != 2:
         return None
+    rows = [cfg.speed_state, heading_index]
     x0 = np.array(x, dtype=np.float64, copy=True)
     x0[:, cfg.speed_state] = 0.0
-    g0 = np.asarray(model.g(x0), dtype=np.float64)
-    m = g0[:, [cfg.speed_state, heading_index], :]
+    if not _invertible(np.asarray(model.g(x0), dtype=np.float64)[:, rows, :]):
+        return None
+    m = np.asarray(np.asarray(model.g(x), dtype=np.float64)[:, rows, :])
+    return m if _invertible(m) else None  # (a model singular at the state itself: the bicycle's escape)
+
+
+def _invertible(m: FloatArray) -> bool:
+    """Every ``2 × 2`` matrix of the batch is well away from singular (relative to its size)."""
     det = m[:, 0, 0] * m[:, 1, 1] - m[:, 0, 1] * m[:, 1, 0]
     scale = np.abs(m).reshape(m.shape[0], -1).max(axis=1)
-    if not np.all(np.abs(det) > 1e-9 * np.maximum(scale * scale, 1e-300)):
-        return None
-    return np.asarray(np.asarray(model.g(x), dtype=np.float64)[:, [cfg.speed_state, heading_index], :])
+    return bool(np.all(np.abs(det) > 1e-9 * np.maximum(scale * scale, 1e-300)))
 
 
 def _turn_in_place(
