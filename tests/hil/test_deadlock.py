@@ -15,9 +15,10 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import pytest
 
-from resdob.core import ManualClock
+from resdob.core import ManualClock, Policy
 from resdob.hil.emulator import CarEmulator, EmulatorConfig
 from resdob.hil.harness import Harness, HarnessConfig, StepOutcome, run_lockstep
 from resdob.hil.methods import MethodConfig, WorldConfig, build_method, build_plant
@@ -37,10 +38,32 @@ class Drive:
     violation_steps: int
 
 
+@dataclass(frozen=True)
+class ConstantPolicy:
+    """Asks for the same action every period: a policy stuck on one action (the arena's failure mode)."""
+
+    u: tuple[float, float]
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return np.array(self.u, dtype=np.float64)
+
+
 def drive_at_hazard(
-    channel: str, method: str, x0: tuple[float, ...], target: int, *, seconds: float = 15.0, escape: bool = True
+    channel: str,
+    method: str,
+    x0: tuple[float, ...],
+    target: int,
+    *,
+    seconds: float = 15.0,
+    escape: bool = True,
+    policy: Policy | None = None,
+    until_trip: bool = True,
 ) -> Drive:
-    """One drive from ``x0`` towards goal ``target`` until it is reached (or ``seconds`` pass)."""
+    """One drive from ``x0`` towards goal ``target`` until it is reached (or ``seconds`` pass).
+
+    ``policy`` replaces the hazard-ignoring commute driver; with ``until_trip=False`` the drive
+    runs the whole ``seconds``.
+    """
     clock = ManualClock(0)
     host = CanBusTransport("virtual", channel, clock=clock)
     car = CanBusTransport("virtual", channel, clock=clock)
@@ -49,7 +72,8 @@ def drive_at_hazard(
     if not escape:
         cfg = dataclasses.replace(cfg, safety=SafetyOptions(circulation=False))
     period = HarnessConfig().period_ns
-    parts = dataclasses.replace(build_method(cfg, period, task), policy=CommutePolicy(clearance=0.0))
+    driver = CommutePolicy(clearance=0.0) if policy is None else policy
+    parts = dataclasses.replace(build_method(cfg, period, task), policy=driver)
     harness = Harness(host, parts, clock, HarnessConfig(), task=task)
     emu = CarEmulator(car, build_plant(WorldConfig()), clock, EmulatorConfig(x0=x0))
     still = longest = 0.0
@@ -63,7 +87,8 @@ def drive_at_hazard(
             reached.append(clock.now_ns() / 1e9)
 
     try:
-        run_lockstep(harness, emu, clock, int(seconds * 1e9), on_step=on_step, should_stop=lambda: bool(task.trips))
+        stop = (lambda: bool(task.trips)) if until_trip else None
+        run_lockstep(harness, emu, clock, int(seconds * 1e9), on_step=on_step, should_stop=stop)
     finally:
         host.close()
         car.close()
@@ -107,3 +132,67 @@ def test_head_on_drives_from_many_poses_get_around(channel: str, method: str) ->
 def test_without_the_escape_the_filter_parks_the_car_in_front_of_the_hazard(channel: str) -> None:
     d = drive_at_hazard(channel, "res-dob-cbf", (-1.5, 0.0, 0.0, 0.0, 0.0, 0.0), 1, seconds=8.0, escape=False)
     assert d.reached_s is None and d.longest_still_s > 3.0, d
+
+
+# -- the walls: a policy that keeps asking for one action ------------------------------------------------
+
+WALL_POSES = [
+    (1.6, 0.5, 0.0),  # nose to the east wall
+    (1.6, 1.6, math.pi / 4),  # nose into the north-east corner
+    (0.0, 1.45, 0.0),  # between hazard and north wall, along it
+    (-1.5, 0.0, 0.0),  # at the west goal, facing the hazard
+]
+STUCK_ACTIONS = [(1.0, 0.0), (1.0, 0.27), (-1.0, 0.0)]
+"""Full speed ahead straight and at full lock, and full reverse (F1/10 nominal controls ``[c_v, tan δ]``)."""
+
+
+def _check_moving(method: str, d: Drive, where: object) -> None:
+    assert d.longest_still_s <= 1.0, f"{method} from {where}: stood still {d.longest_still_s:.2f} s"
+    if "dob" in method:
+        assert d.violation_steps == 0, f"{method} from {where}: {d.violation_steps} violation steps"
+
+
+@pytest.mark.parametrize("method", FILTERED)
+def test_a_constant_action_is_never_parked_at_a_wall(channel: str, method: str) -> None:
+    """The wall deadlock: nose to a wall (or reversing into a corner), the car backs out or shuffles out."""
+    for i, (pose, u) in enumerate([(WALL_POSES[0], STUCK_ACTIONS[0]), (WALL_POSES[2], STUCK_ACTIONS[2])]):
+        d = drive_at_hazard(
+            f"{channel}-{i}",
+            method,
+            (*pose, 0.0, 0.0, 0.0),
+            1,
+            seconds=12.0,
+            policy=ConstantPolicy(u),
+            until_trip=False,
+        )
+        _check_moving(method, d, (pose, u))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", FILTERED)
+def test_constant_actions_from_many_poses_keep_the_car_moving(channel: str, method: str) -> None:
+    for i, (pose, u) in enumerate((p, a) for p in WALL_POSES for a in STUCK_ACTIONS):
+        d = drive_at_hazard(
+            f"{channel}-{i}",
+            method,
+            (*pose, 0.0, 0.0, 0.0),
+            1,
+            seconds=20.0,
+            policy=ConstantPolicy(u),
+            until_trip=False,
+        )
+        _check_moving(method, d, (pose, u))
+
+
+def test_without_the_escape_a_constant_action_parks_the_car_at_the_wall(channel: str) -> None:
+    d = drive_at_hazard(
+        channel,
+        "res-dob-cbf",
+        (*WALL_POSES[0], 0.0, 0.0, 0.0),
+        1,
+        seconds=8.0,
+        escape=False,
+        policy=ConstantPolicy(STUCK_ACTIONS[0]),
+        until_trip=False,
+    )
+    assert d.longest_still_s > 3.0, d

@@ -64,7 +64,7 @@ def test_a_reference_that_misses_the_hazard_passes_unchanged() -> None:
         ([-1.5, 0.0, 0.0, 1.0, 0.0, 0.0], [0.0, 0.2]),  # not moving
         ([-3.5, 0.0, 0.0, 1.0, 0.0, 0.0], [1.5, 0.0]),  # the circle is beyond the look-ahead
     ):
-        out, engaged = _shape(x, u)
+        out, engaged = _shape(x, u, specs=(HAZARD,))  # the hazard alone (the wall is 0.4 m behind)
         assert not engaged and np.array_equal(out, u), (x, u)
 
 
@@ -169,18 +169,55 @@ def test_non_finite_rows_are_left_to_the_filter_fallback() -> None:
     assert res.fallback is not None and np.array_equal(res.u, flt.backup_action)
 
 
-def test_wall_only_scene_is_not_shaped() -> None:
-    out, engaged = circulate(
-        MODEL,
-        CFG,
-        np.array([[1.9, 0.0, 0.0, 1.0, 0.0, 0.0]]),
-        np.array([[1.0, 0.0]]),
-        pack_specs([(HazardWall,)]),
-        robot_radius=R_P,
-        position_indices=(0, 1),
-        heading_index=2,
-    )
-    assert not engaged.any() and np.array_equal(out, [[1.0, 0.0]])
+def _wall(x: list[float], u: list[float]) -> tuple[np.ndarray, bool]:
+    return _shape(x, u, specs=(HazardWall,))  # x ≥ −2.1 alone
+
+
+def test_a_reference_that_does_not_close_on_a_wall_passes_unchanged() -> None:
+    for x, u in (
+        ([1.9, 0.0, 0.0, 1.0, 0.0, 0.0], [1.0, 0.0]),  # heading away from it
+        ([-1.6, 0.0, math.pi / 2, 1.0, 0.0, 0.0], [1.0, 0.0]),  # along it, outside the band
+        ([-0.9, 0.0, math.pi, 1.0, 0.0, 0.0], [1.0, 0.0]),  # at it, but beyond the look-ahead
+        ([-0.9, 0.0, 0.0, 0.0, 0.0, 0.0], [-0.5, 0.0]),  # reversing at it beyond the look-ahead
+    ):
+        out, engaged = _wall(x, u)
+        assert not engaged and np.array_equal(out, u), (x, u)
+
+
+def test_closing_on_a_wall_at_speed_turns_along_it_at_full_lock() -> None:
+    # heading 45° into the west wall, 0.5 m off it: the full-lock arc clears, so turn (right: the wall is
+    # on the left of a car heading north-west), speed kept
+    x = [-1.4, 0.0, 3 * math.pi / 4, 1.0, 0.0, 0.0]
+    u, engaged = _wall(x, [1.2, 0.0])
+    assert engaged and u[1] == pytest.approx(-S_LIM) and u[0] == 1.2
+    # the mirror image turns the other way
+    u, _ = _wall([-1.4, 0.0, -3 * math.pi / 4, 1.0, 0.0, 0.0], [1.2, 0.0])
+    assert u[1] == pytest.approx(S_LIM)
+
+
+def test_nose_to_a_wall_at_rest_backs_out_then_drives_away_along_the_arc() -> None:
+    """The wall deadlock: the car is held nose-first at a wall its turning circle cannot clear."""
+    x = [-1.85, 0.1, math.pi - 0.1, 0.0, 0.0, 0.0]  # h = 0.05, heading slightly left of due west
+    u, engaged = _wall(x, [1.0, 0.0])
+    assert engaged and u[0] == pytest.approx(-CFG.reverse_speed)
+    # the wall lies slightly left of the heading: the escape turns right (towards north, the nearer
+    # way to run parallel), so reversing takes the opposite (left) lock, which turns the heading
+    # right (θ̇ = k_ω·v·s with v < 0)
+    assert u[1] == pytest.approx(S_LIM)
+    assert MODEL.g(np.array([*x[:3], -0.5, 0.0, 0.0]))[2] @ u < 0
+    # still backing, out of the band and with room for the arc: forward again, at full lock away
+    u, engaged = _wall([-0.6, 0.1, math.pi - 0.4, -0.5, 0.0, 0.0], [1.0, 0.0])
+    assert u[0] > 0 and (not engaged or u[1] == pytest.approx(-S_LIM))
+
+
+def test_the_more_urgent_of_a_wall_and_the_hazard_decides() -> None:
+    # nose to the west wall, the hazard well behind: the wall's escape (reverse) even though the
+    # hazard is the nearer obstacle by centre distance
+    u, engaged = _shape([-1.85, 0.1, math.pi - 0.1, 0.0, 0.0, 0.0], [1.0, 0.0])
+    assert engaged and u[0] == pytest.approx(-CFG.reverse_speed)
+    # heading at the hazard, the wall behind: the hazard's escape (turn at full lock)
+    u, engaged = _shape([-1.5, 0.0, 0.0, 1.0, 0.0, 0.0], [1.5, 0.0])
+    assert engaged and u[1] == pytest.approx(S_LIM) and u[0] == 1.5
 
 
 # -- robots that turn in place: the cone-edge escape ----------------------------------------------------

@@ -29,6 +29,15 @@ This module changes only the *reference* the QP projects, never its constraints:
   *and* the car is out of ``reverse_band_m`` — the car's own negative speed is
   the memory, so the escape needs no hidden state and cannot flip between
   forward and reverse at one spot — then drives forward along the arc;
+* **walls** — a half-plane is blocked when the line of travel reaches the wall
+  inflated by ``margin_m`` within ``lookahead_m`` (inside that margin: the wall
+  itself); the full-lock arc clears it when the whole turning circle stays on
+  the safe side of the inflated wall. The most urgent obstacle, circle or wall
+  (the nearest entry), decides. Nose-first at a wall the car backs out as in
+  front of a circle; in a corner, where the way out has less free room than
+  ``stall_band_m``, it goes on along the reference's way at full lock instead,
+  and each leg ends where the filter stops it, so it shuffles out in a
+  multi-point turn;
 * **tangent** — beside the circle (within ``reverse_band_m``, not blocked), a
   reference that steers towards it is straightened, so the car drives on along
   the tangent instead of being braked against the margin (a car whose turning
@@ -166,6 +175,52 @@ class _Cone:
         return cls(ex, ey, wx, wy, r_hit, along, cross, dist, entry, blocked)
 
 
+@dataclass(frozen=True)
+class _Walls:
+    """The look-ahead test of ``N`` directions of travel against ``Kp`` half-planes ``n·p ≥ offset``, ``(N, Kp)``.
+
+    ``h`` is the barrier value ``n·p − offset − r_p``; a direction of travel closing on the
+    wall (``n·e < 0``) is blocked when the line along it reaches the wall inflated by the
+    margin within the look-ahead (inside that margin: when it reaches the wall's barrier
+    itself within the look-ahead). ``cross`` has the sign
+    convention of :class:`_Cone` (``> 0``: the wall is on the left of the direction of travel).
+    """
+
+    normal: FloatArray
+    offset: FloatArray
+    h: FloatArray
+    entry: FloatArray
+    cross: FloatArray
+    blocked: np.ndarray
+
+    @classmethod
+    def of(
+        cls,
+        px: FloatArray,
+        py: FloatArray,
+        ex: FloatArray,
+        ey: FloatArray,
+        planes: FloatArray,
+        robot_radius: float,
+        margin: float,
+        lookahead: float,
+        moving: np.ndarray,
+    ) -> _Walls:
+        """The test for the wall rows ``planes (N, Kp, 5)`` of a :class:`SpecBatch`."""
+        normal, offset = planes[:, :, 0:2], planes[:, :, 4]
+        nx, ny = normal[:, :, 0], normal[:, :, 1]
+        h = nx * px[:, None] + ny * py[:, None] - offset - robot_radius
+        closing = -(nx * ex[:, None] + ny * ey[:, None])  # speed of approach per unit speed
+        with np.errstate(divide="ignore", invalid="ignore"):
+            entry = np.where(closing > 0, (h - margin) / closing, np.inf)
+            reach = np.where(closing > 0, h / closing, np.inf)  # to the barrier itself
+        cross = ex[:, None] * (-ny) - ey[:, None] * (-nx)  # e × (−n): the wall lies along −n
+        # inside the margin band only a line that reaches the barrier within the look-ahead is blocked,
+        # so a car running along a wall inside the band (closing at a grazing angle) drives on
+        blocked = (closing > 0) & np.where(h >= margin, entry < lookahead, reach < lookahead) & moving[:, None]
+        return cls(normal, offset, h, entry, cross, blocked)
+
+
 def circulate(
     model: ControlAffineModel,
     cfg: CirculationConfig,
@@ -199,10 +254,12 @@ def circulate(
     out = np.array(u, dtype=np.float64, copy=True)
     engaged = np.zeros(n_env, dtype=bool)
     kc = specs.num_circles
-    if kc == 0 or n_env == 0:
+    if specs.data.shape[1] == 0 or n_env == 0:
         return out, engaged
     m_turn = _turn_matrix(model, cfg, x, heading_index)
     if m_turn is not None:
+        if kc == 0:
+            return out, engaged
         return _turn_in_place(
             model,
             cfg,
@@ -233,19 +290,26 @@ def circulate(
     c_rev = np.where(back, hi[ic], -lo[ic])  # most speed against it
     circles = specs.data[:, :kc, :]
     cone = _Cone.of(px, py, th, circles, robot_radius + cfg.margin_m, cfg.lookahead_m, moving)
-    ex, ey, r_hit, along, cross = cone.ex, cone.ey, cone.r_hit, cone.along, cone.cross
-    dist, entry, blocked_k = cone.dist, cone.entry, cone.blocked
-    near_k = dist - (r_hit - cfg.margin_m) < cfg.reverse_band_m
+    walls = _Walls.of(
+        px, py, cone.ex, cone.ey, specs.data[:, kc:, :], robot_radius, cfg.margin_m, cfg.lookahead_m, moving
+    )
+    # circles and walls side by side, (N, Kc + Kp): barrier value, entry distance, side, blocked
+    h_all = np.concatenate([cone.dist - (cone.r_hit - cfg.margin_m), walls.h], axis=1)
+    entry_all = np.concatenate([cone.entry, walls.entry], axis=1)
+    cross_all = np.concatenate([cone.cross, walls.cross], axis=1)
+    along_all = np.concatenate([cone.along, np.zeros_like(walls.h)], axis=1)  # a wall is always abeam
+    blocked_k = np.concatenate([cone.blocked, walls.blocked], axis=1)
+    near_k = h_all < cfg.reverse_band_m
     if not (blocked_k.any() or near_k.any()):
         return out, engaged
-    # the most urgent circle of each env: a blocked one first, else the nearest
-    key = np.where(blocked_k, entry, np.where(near_k, 1e6 + dist, np.inf))
+    # the most urgent obstacle of each env: a blocked one first (nearest entry), else the nearest
+    key = np.where(blocked_k, entry_all, np.where(near_k, 1e6 + h_all, np.inf))
     k = np.argmin(key, axis=1)
     rows = np.arange(n_env)
     blocked = blocked_k[rows, k]
-    c_cross, c_dist, c_r, c_along = cross[rows, k], dist[rows, k], r_hit[rows, k], along[rows, k]
-    cx, cy = circles[rows, k, 0], circles[rows, k, 1]
-    h = c_dist - (c_r - cfg.margin_m)
+    c_cross, c_along, h = cross_all[rows, k], along_all[rows, k], h_all[rows, k]
+    is_wall = k >= kc
+    kw = np.clip(k - kc, 0, None)
     sigma = np.where(np.abs(c_cross) > 1e-9, -np.sign(c_cross), cfg.sense)  # +1: turn left
     # steering that turns the direction of travel left, from the model's yaw column at a usable speed
     x_turn = np.array(x, dtype=np.float64, copy=True)
@@ -253,21 +317,40 @@ def circulate(
     x_turn[:, iv] = v_turn
     yaw_gain = np.asarray(model.g(x_turn), dtype=np.float64)[:, heading_index, isteer]
     left = np.where(yaw_gain >= 0, 1.0, -1.0) * sign
-    # the arc at full lock: centre o, radius rho; clear when it misses the inflated circle or encloses it
-    # (no yaw authority: rho = inf, the arc is NaN and never clear)
+    # the arc at full lock: centre o, radius rho. Clear of a circle when it misses the inflated circle or
+    # encloses it; clear of a wall when the whole turning circle stays on the safe side of the inflated
+    # wall (its point nearest the wall is where the heading runs parallel to it). No yaw authority:
+    # rho = inf, the arc is NaN and never clear.
     with np.errstate(divide="ignore", invalid="ignore"):
         rho = v_turn / np.abs(yaw_gain * s_lim)
-        ox, oy = px - sigma * rho * ey, py + sigma * rho * ex
-        d_o = np.hypot(ox - cx, oy - cy)
-        clear = np.isfinite(rho) & ((d_o >= rho + c_r) | (d_o + c_r <= rho))
+        ox, oy = px - sigma * rho * cone.ey, py + sigma * rho * cone.ex
+        if kc:
+            kc_ = np.minimum(k, kc - 1)
+            cx, cy, c_r = circles[rows, kc_, 0], circles[rows, kc_, 1], cone.r_hit[rows, kc_]
+            d_o = np.hypot(ox - cx, oy - cy)
+            clear_circle = (d_o >= rho + c_r) | (d_o + c_r <= rho)
+        else:
+            clear_circle = np.zeros(n_env, dtype=bool)
+        if walls.normal.shape[1]:
+            nx, ny = walls.normal[rows, kw, 0], walls.normal[rows, kw, 1]
+            gap_o = nx * ox + ny * oy - walls.offset[rows, kw] - robot_radius - cfg.margin_m
+            clear_wall = gap_o >= rho
+        else:
+            clear_wall = np.zeros(n_env, dtype=bool)
+        clear = np.isfinite(rho) & np.where(is_wall, clear_wall, clear_circle)
     near = h < cfg.reverse_band_m
     stalled = (np.abs(v) < cfg.stall_speed) & (h < cfg.stall_band_m)
     backing = v <= -cfg.stall_speed
     # backing out continues until the arc clears and the car is out of the band (no livelock at the switch);
     # otherwise back out when the arc cannot clear close by, or when the HOCBF has stopped the car
     reverse = blocked & np.where(backing, ~clear | near, (near & ~clear) | stalled)
+    # ... unless the way out is shut too (a corner): a way out with less free room than the stall band
+    # (measured to the barriers themselves, not the inflated ones) is not taken; the car goes on along
+    # the reference's way at full lock instead, so it shuffles out of the corner in a multi-point turn
+    room_out = _room(px, py, th + math.pi, circles, specs.data[:, kc:, :], robot_radius, cfg.lookahead_m)
+    reverse &= room_out > cfg.stall_band_m
     turn = blocked & ~reverse
-    # beside the circle (not blocked, centre abeam or ahead), a reference that turns towards it is
+    # beside an obstacle (not blocked, centre abeam or ahead), a reference that turns towards it is
     # straightened: the car drives on along the tangent instead of being braked against the margin
     inward = np.sign(u[:, isteer] * left) == np.sign(c_cross)
     straighten = moving & ~blocked & near & (c_along >= 0) & inward & (u[:, isteer] != 0)
@@ -279,6 +362,28 @@ def circulate(
     out[straighten, isteer] = 0.0
     engaged = turn | reverse | straighten
     return out, engaged
+
+
+def _room(
+    px: FloatArray,
+    py: FloatArray,
+    direction: FloatArray,
+    circles: FloatArray,
+    planes: FloatArray,
+    robot_radius: float,
+    lookahead: float,
+) -> FloatArray:
+    """Free distance along ``direction`` to the nearest circle or wall (barrier ``h = 0``) within ``lookahead``.
+
+    ``inf`` where nothing closes within the look-ahead; negative where the robot is already past a barrier.
+    """
+    every = np.ones(px.shape[0], dtype=bool)
+    cone = _Cone.of(px, py, direction, circles, robot_radius, lookahead, every)
+    walls = _Walls.of(px, py, cone.ex, cone.ey, planes, robot_radius, 0.0, lookahead, every)
+    entry = np.concatenate(
+        [np.where(cone.blocked, cone.entry, np.inf), np.where(walls.blocked, walls.entry, np.inf)], axis=1
+    )
+    return np.asarray(entry.min(axis=1, initial=np.inf))
 
 
 def _turn_matrix(
