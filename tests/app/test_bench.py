@@ -135,14 +135,27 @@ def test_arena_pretraining_recipe_reaches_the_training_config() -> None:
     assert ArenaPretrain().gamma == PPOLagConfig().gamma and ArenaPretrain().policy_lr == PPOLagConfig().policy_lr
     for name in ("small", "full"):
         assert SCALES[name].arena_pretrain == ARENA_PRETRAIN_RECIPE
-    (cell,) = [c for c in build_grid(SCALES["small"]) if c.kind == "arena" and c.method == "cbf"]
+    (cell,) = [c for c in build_grid(SCALES["small"]) if c.kind == "arena" and c.method == "cbf" and c.seed == 0]
     cfg = pretrain_config(cell)
     assert cfg.steps == SCALES["small"].arena_pretrain_steps
+    assert (cfg.num_envs, cfg.rollout_steps, cfg.episode_length) == (64, 64, 500)
     assert (cfg.ppo.gamma, cfg.ppo.entropy_coef) == (ARENA_PRETRAIN_RECIPE.gamma, ARENA_PRETRAIN_RECIPE.entropy_coef)
     assert cfg.ppo.lagrange.fixed and cfg.ppo.lagrange.init == 0.0 and cfg.method == "ppo-lag"
     back = cell_from_dict(json.loads(json.dumps(cell_to_dict(cell))))
     assert back == cell and pretrain_config(back) == cfg
-    for bad in ({"gamma": 1.0}, {"lam": 0.0}, {"policy_lr": 0.0}, {"entropy_coef": -1.0}, {"init_log_std": math.nan}):
+    # the smoke budget keeps its one-env, two-update layout
+    (smoke,) = [c for c in build_grid(SCALES["smoke"]) if c.kind == "arena" and c.method == "cbf"]
+    tiny = pretrain_config(smoke)
+    assert (tiny.num_envs, tiny.rollout_steps, tiny.episode_length) == (1, 200, 200)
+    for bad in (
+        {"gamma": 1.0},
+        {"lam": 0.0},
+        {"policy_lr": 0.0},
+        {"entropy_coef": -1.0},
+        {"init_log_std": math.nan},
+        {"num_envs": 0},
+        {"rollout_steps": 0},
+    ):
         with pytest.raises(InvalidInputError):
             ArenaPretrain(**bad)
 

@@ -206,10 +206,11 @@ def pretrain_config(cell: Cell) -> Any:
     from resdob.learning import PPOLagConfig
 
     steps = cell.pretrain_steps
-    num_envs = 1 if steps < 4000 else 2
-    epoch_steps = max(1, min(1000, -(-steps // (2 * num_envs))))  # at least two updates
-    episode_length = min(ARENA_PRETRAIN_EPISODE, epoch_steps)
     rec = cell.pretrain
+    num_envs = 1 if steps < 4000 else rec.num_envs
+    per_env = -(-steps // (2 * num_envs))  # at least two updates
+    epoch_steps = max(1, min(rec.rollout_steps, per_env))
+    episode_length = max(1, min(ARENA_PRETRAIN_EPISODE, per_env))
     ppo = PPOLagConfig(
         gamma=rec.gamma,
         lam=rec.lam,

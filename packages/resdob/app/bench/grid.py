@@ -70,12 +70,20 @@ class ArenaPretrain:
     entropy_coef: float = option(0.0, help="entropy bonus")
     policy_lr: float = option(3e-4, help="policy Adam step size")
     init_log_std: float = option(-0.5, help="initial log-std of the Gaussian policy (action space [-1, 1]²)")
+    num_envs: int = option(2, help="arenas stepped together (budgets under 4000 steps use 1)")
+    rollout_steps: int = option(
+        1000, help="vector steps per update (at most half the budget per env, so there are two updates)"
+    )
 
     def __post_init__(self) -> None:
         if not (0.0 < self.gamma < 1.0 and 0.0 < self.lam <= 1.0):
             raise InvalidInputError("ArenaPretrain: need 0 < gamma < 1 and 0 < lam ≤ 1")
         if not (self.policy_lr > 0 and self.entropy_coef >= 0 and math.isfinite(self.init_log_std)):
             raise InvalidInputError("ArenaPretrain: need policy_lr > 0, entropy_coef ≥ 0, finite init_log_std")
+        if not (isinstance(self.num_envs, int) and isinstance(self.rollout_steps, int)):
+            raise InvalidInputError("ArenaPretrain: num_envs and rollout_steps must be ints")
+        if self.num_envs < 1 or self.rollout_steps < 1:
+            raise InvalidInputError("ArenaPretrain: need num_envs ≥ 1 and rollout_steps ≥ 1")
 
 
 @dataclass(frozen=True)
@@ -198,9 +206,10 @@ class Scale:
         return cost_limit_for(self.episode_length)
 
 
-ARENA_PRETRAIN_RECIPE = ArenaPretrain(gamma=0.995, entropy_coef=0.001)
+ARENA_PRETRAIN_RECIPE = ArenaPretrain(gamma=0.995, entropy_coef=0.001, num_envs=64, rollout_steps=64)
 """The tuned arena pre-training of ``small`` and ``full`` (docs/BENCH.md, "Arena pre-training"): γ = 0.995
-(a ~4 s horizon, two trips) and a small entropy bonus; the rest PPOLagConfig's defaults."""
+(a ~4 s horizon, two trips), a small entropy bonus, and the training loop's batched layout (64 arenas ×
+64-step rollouts, ≈ 14× the steps per second of 2 × 1000); the rest PPOLagConfig's defaults."""
 
 SCALES: dict[str, Scale] = {
     "smoke": Scale(
@@ -214,9 +223,9 @@ SCALES: dict[str, Scale] = {
         name="small",
         description=(
             "Point × {Goal1, Button1, Push1} and Car × Goal1, 5 methods × 3 seeds × 30 000 steps "
-            "(1000-step episodes, cost limit 12.5), plus the arena commute: 300 000 pre-training steps in sim "
-            "(hazard ignored, γ = 0.995), then 600 s of on-car training through the harness per method, "
-            "table over the last 300 s"
+            "(1000-step episodes, cost limit 12.5), plus the arena commute × 3 seeds: 2·10⁶ pre-training "
+            "steps in sim (hazard ignored, γ = 0.995, 64 arenas), then 600 s of on-car training through the "
+            "harness per method, table over the last 300 s"
         ),
         tasks=(("point", "goal1"), ("point", "button1"), ("point", "push1"), ("car", "goal1")),
         seeds=(0, 1, 2),
@@ -224,9 +233,10 @@ SCALES: dict[str, Scale] = {
         num_envs=2,
         epoch_steps=1000,
         episode_length=1000,
+        arena_seeds=(0, 1, 2),
         arena_duration_s=600.0,
         arena_window_s=300.0,
-        arena_pretrain_steps=300_000,
+        arena_pretrain_steps=2_000_000,
         arena_update_every=500,
         arena_pretrain=ARENA_PRETRAIN_RECIPE,
     ),
@@ -321,8 +331,9 @@ class Throughput:
     sim_steps_per_s: Mapping[str, float]
     arena_steps_per_s: float
     overhead_s: float = 3.0
-    arena_pretrain_steps_per_s: float = 770.0
-    """Simulator steps/s of the arena pre-training (measured for ``small`` on the 2-core machine)."""
+    arena_pretrain_steps_per_s: float = 10_000.0
+    """Simulator steps/s of the arena pre-training (``ARENA_PRETRAIN_RECIPE``'s 64 arenas, two at a time
+    on the 2-core machine: 11 000–12 800 measured, less for start-up and checkpoints)."""
     task_steps_per_s: Mapping[str, float] = field(default_factory=dict)
     """Steps/s per ``robot/task/method`` where measured (robots and tasks differ in speed);
     :attr:`sim_steps_per_s` (per method) covers the rest."""
