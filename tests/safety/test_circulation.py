@@ -210,6 +210,18 @@ def test_nose_to_a_wall_at_rest_backs_out_then_drives_away_along_the_arc() -> No
     assert u[0] > 0 and (not engaged or u[1] == pytest.approx(-S_LIM))
 
 
+def test_in_a_corner_the_shut_way_out_is_not_taken() -> None:
+    """Nose at the north wall, tail at the west wall: backing out would run into the west wall."""
+    north = HalfPlane((0.0, -1.0), -2.1)  # y ≤ 2.1
+    x = [-1.85, 1.85, math.pi / 2 - 0.3, 0.0, 0.0, 0.0]  # stopped, h = 0.05 to both walls
+    u, engaged = _shape(x, [1.0, 0.0], specs=(north,))
+    assert engaged and u[0] == pytest.approx(-CFG.reverse_speed)  # the north wall alone: back out
+    u, engaged = _shape(x, [1.0, 0.0], specs=(north, HazardWall))
+    # the tail is 0.17 m from the west wall along the line of travel (< stall_band_m): drive on instead,
+    # at the reference's speed and full lock away from the north wall (it lies left of the heading: right)
+    assert engaged and u[0] == 1.0 and u[1] == pytest.approx(-S_LIM)
+
+
 def test_the_more_urgent_of_a_wall_and_the_hazard_decides() -> None:
     # nose to the west wall, the hazard well behind: the wall's escape (reverse) even though the
     # hazard is the nearer obstacle by centre distance
