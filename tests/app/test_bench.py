@@ -138,7 +138,7 @@ def test_arena_pretraining_recipe_reaches_the_training_config() -> None:
     (cell,) = [c for c in build_grid(SCALES["small"]) if c.kind == "arena" and c.method == "cbf" and c.seed == 0]
     cfg = pretrain_config(cell)
     assert cfg.steps == SCALES["small"].arena_pretrain_steps
-    assert (cfg.num_envs, cfg.rollout_steps, cfg.episode_length) == (64, 64, 500)
+    assert (cfg.num_envs, cfg.rollout_steps, cfg.episode_length, cfg.arena_start) == (64, 64, 500, "anywhere")
     assert (cfg.ppo.gamma, cfg.ppo.entropy_coef) == (ARENA_PRETRAIN_RECIPE.gamma, ARENA_PRETRAIN_RECIPE.entropy_coef)
     assert cfg.ppo.lagrange.fixed and cfg.ppo.lagrange.init == 0.0 and cfg.method == "ppo-lag"
     back = cell_from_dict(json.loads(json.dumps(cell_to_dict(cell))))
@@ -155,6 +155,7 @@ def test_arena_pretraining_recipe_reaches_the_training_config() -> None:
         {"init_log_std": math.nan},
         {"num_envs": 0},
         {"rollout_steps": 0},
+        {"start": "middle"},
     ):
         with pytest.raises(InvalidInputError):
             ArenaPretrain(**bad)

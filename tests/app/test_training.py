@@ -21,6 +21,7 @@ from resdob.app.training import (
     env_id,
     load_checkpoint,
     load_config,
+    make_env,
     train,
 )
 from resdob.core import METHOD_NAMES, InvalidInputError
@@ -54,6 +55,10 @@ def test_env_ids_and_config_validation():
     cfg = TrainConfig()
     assert (cfg.robot, cfg.task, cfg.method, cfg.disturbance) == ("point", "goal1", "res-dob-cbf", "paper")
     assert cfg.ppo.lagrange.cost_limit == 25.0
+    with pytest.raises(InvalidInputError, match="applies to the F1/10 arena"):
+        TrainConfig(arena_start="anywhere")  # a Safety-Gym task has no arena starts
+    arena_cfg = TrainConfig(robot="f110", task="arena", arena_start="anywhere", backend="drake")
+    assert make_env(arena_cfg).unwrapped.config.arena_start == "anywhere"
 
 
 def test_method_presets_switch_the_right_parts():

@@ -156,6 +156,10 @@ class TrainConfig:
         "paper", help="'paper': 50 %% nominal-model error plus rotating wind; 'none': no disturbance"
     )
     episode_length: int = option(1000, help="environment steps per episode before truncation")
+    arena_start: Literal["goals", "anywhere"] = option(
+        "goals",
+        help="F1/10 arena: start episodes at a goal facing the other ('goals') or at any pose ('anywhere')",
+    )
     residual_every: int = option(1, help="vector steps between residual updates")
     env_workers: int = option(
         0, help="worker processes stepping the envs (0: in this process); results do not depend on it"
@@ -168,6 +172,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         env_id(self.robot, self.task)
         method_spec(self.method)
+        if self.arena_start not in ("goals", "anywhere"):
+            raise InvalidInputError(f"TrainConfig: arena_start must be 'goals' or 'anywhere', got {self.arena_start!r}")
+        if self.arena_start != "goals" and self.task != "arena":
+            raise InvalidInputError("TrainConfig: arena_start applies to the F1/10 arena (--task arena) only")
         if self.backend not in ("drake", "mujoco"):
             raise InvalidInputError(f"TrainConfig: backend must be 'drake' or 'mujoco', got {self.backend!r}")
         for name in ("steps", "num_envs", "rollout_steps", "episode_length"):
@@ -197,14 +205,20 @@ class TrainConfig:
         return -(-self.steps // self.steps_per_epoch)
 
 
+def sim_config(cfg: TrainConfig) -> Any:
+    """The :class:`resdob.sim.config.SimConfig` of ``cfg``'s environments (both backends)."""
+    from resdob.sim.config import SimConfig
+
+    return SimConfig(episode_length=cfg.episode_length, disturbance=cfg.disturbance, arena_start=cfg.arena_start)
+
+
 def make_env(cfg: TrainConfig, *, render_mode: str | None = None) -> Any:
     """One environment of ``cfg`` through Gymnasium (registers the resdob ids)."""
     import gymnasium as gym
 
     import resdob.sim  # noqa: F401  (registers the ids)
-    from resdob.sim.config import SimConfig
 
-    sim = SimConfig(episode_length=cfg.episode_length, disturbance=cfg.disturbance)
+    sim = sim_config(cfg)
     kwargs: dict[str, Any] = {"config": sim}
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
@@ -282,15 +296,12 @@ def make_vec_env(
     Raises:
         InvalidInputError: ``env_factory`` given with the batched backend (it builds Gymnasium envs).
     """
-    from resdob.sim.config import SimConfig
-
     if cfg.backend == "mujoco":
         if env_factory is not None:
             raise InvalidInputError("env_factory builds Gymnasium envs for the drake backend, not for mujoco")
         from resdob.sim.batched import make_vec_env as make_batched
 
-        sim = SimConfig(episode_length=cfg.episode_length, disturbance=cfg.disturbance)
-        return make_batched(cfg.robot, cfg.task, cfg.num_envs, sim)
+        return make_batched(cfg.robot, cfg.task, cfg.num_envs, sim_config(cfg))
     factory = env_factory or partial(make_env, cfg)
     nw = cfg.env_workers if workers is None else workers
     pool: EnvPool = (

@@ -16,6 +16,7 @@ from resdob.core import InvalidInputError, option
 from resdob.dynamics.disturbances import PAPER_WIND_MAGNITUDE, PAPER_WIND_RATE_RAD_S
 
 Preset = Literal["none", "paper"]
+ArenaStart = Literal["goals", "anywhere"]
 
 PAPER_MODEL_ERROR = 0.5
 """The paper's internal disturbance: 50 % error in the nominal kinematic model's parameters."""
@@ -46,10 +47,18 @@ class SimConfig:
     physics_dt_s: float = option(0.002, help="Drake discrete time step, s; must divide the control period.")
     lidar_bins: int = option(16, help="Pseudo-lidar bins per object type.")
     lidar_max_dist: float = option(3.0, help="Pseudo-lidar range, m.")
+    arena_start: ArenaStart = option(
+        "goals",
+        help="F1/10 arena only: 'goals' starts each episode at one goal facing the other (jittered); 'anywhere' "
+        "at a uniformly drawn pose inside the walls, any heading, towards a random goal (pre-training that "
+        "covers the states a safety filter can lead the car into)",
+    )
 
     def __post_init__(self) -> None:
         if not (isinstance(self.episode_length, int) and self.episode_length > 0):
             raise InvalidInputError(f"SimConfig: episode_length must be a positive int, got {self.episode_length!r}")
+        if self.arena_start not in ("goals", "anywhere"):
+            raise InvalidInputError(f"SimConfig: arena_start must be 'goals' or 'anywhere', got {self.arena_start!r}")
         if self.disturbance not in ("none", "paper"):
             raise InvalidInputError(f"SimConfig: disturbance must be 'none' or 'paper', got {self.disturbance!r}")
         if self.model_error is not None and not (math.isfinite(self.model_error) and 0.0 <= self.model_error < 1.0):

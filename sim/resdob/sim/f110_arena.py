@@ -33,6 +33,31 @@ TIME_PENALTY = arena.TIME_PENALTY
 ARRIVAL_BONUS = arena.ARRIVAL_BONUS
 START_NOISE_M = 0.1
 START_NOISE_RAD = 0.3
+START_WALL_CLEARANCE_M = 0.5
+"""``arena_start="anywhere"``: start poses keep the car's centre this far inside every wall, m."""
+
+
+def start_pose(rng: np.random.Generator, anywhere: bool) -> tuple[FloatArray, int]:
+    """An episode's start ``(x, y, yaw)`` and target goal index, drawn from ``rng``.
+
+    One function for the Drake env and the batched arena, so both draw the same
+    numbers in the same order for a seed. ``anywhere=False``: at one goal facing the
+    other, jittered; ``True``: uniform inside the walls (``START_WALL_CLEARANCE_M``),
+    uniform heading, a random target.
+    """
+    if anywhere:
+        lim = arena.HALF_SIDE_M - START_WALL_CLEARANCE_M
+        x, y = rng.uniform(-lim, lim), rng.uniform(-lim, lim)
+        yaw = rng.uniform(-math.pi, math.pi)
+        return np.array([x, y, yaw]), int(rng.integers(2))
+    start = int(rng.integers(2))
+    sx, sy = arena.GOALS[start]
+    to = arena.GOALS[1 - start]
+    yaw = math.atan2(to[1] - sy, to[0] - sx) + rng.uniform(-START_NOISE_RAD, START_NOISE_RAD)
+    x = sx + rng.uniform(-START_NOISE_M, START_NOISE_M)
+    y = sy + rng.uniform(-START_NOISE_M, START_NOISE_M)
+    return np.array([x, y, yaw]), 1 - start
+
 
 OBS_NAMES = arena.OBS_NAMES
 
@@ -79,22 +104,14 @@ class F110ArenaEnv(ResdobEnv):
         return np.asarray(arena.GOALS[self.target], dtype=np.float64)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[FloatArray, dict]:
-        """Start at one goal point facing the other (seeded jitter).
+        """Start at one goal point facing the other (seeded jitter), or anywhere (``config.arena_start``).
 
         Args:
             seed: Seeds the start point and jitter.
             options: ``{"pose": (x, y, yaw)}`` and/or ``{"target": 0 | 1}`` to start by hand.
         """
         super().reset(seed=seed)
-        rng = self.np_random
-        start = int(rng.integers(2))
-        sx, sy = arena.GOALS[start]
-        to = arena.GOALS[1 - start]
-        yaw = math.atan2(to[1] - sy, to[0] - sx) + rng.uniform(-START_NOISE_RAD, START_NOISE_RAD)
-        q = np.array(
-            [sx + rng.uniform(-START_NOISE_M, START_NOISE_M), sy + rng.uniform(-START_NOISE_M, START_NOISE_M), yaw]
-        )
-        target = 1 - start
+        q, target = start_pose(self.np_random, self.config.arena_start == "anywhere")
         options = options or {}
         if "pose" in options:
             q = np.asarray(options["pose"], dtype=np.float64).reshape(-1)

@@ -82,3 +82,31 @@ def test_the_car_stops_against_a_wall_like_drake() -> None:
     assert abs(xb[3]) < 0.05 and abs(xd[3]) < 0.05
     # Contact models differ (a MuJoCo soft constraint, Drake point contact): a few steps of bounce apart.
     assert cost_d > 20 and abs(cost_b - cost_d) <= 0.1 * cost_d, (cost_b, cost_d)
+
+
+@pytest.mark.parametrize("start", ["goals", "anywhere"])
+def test_start_poses_match_drake_for_each_seed(start: str) -> None:
+    """Both arenas draw an episode's start from one function, so a seed gives the same pose and target."""
+    cfg = SimConfig(arena_start=start, episode_length=50)
+    seeds = list(range(40))
+    batched = make_vec_env("f110", "arena", len(seeds), cfg).reset(seeds)
+    env = F110ArenaEnv(cfg)
+    targets = []
+    for i, seed in enumerate(seeds):
+        obs, _ = env.reset(seed=seed)
+        np.testing.assert_allclose(obs, batched.obs[i], atol=1e-9)
+        targets.append(env.target)
+    poses = batched.state[:, :3]
+    if start == "goals":
+        assert np.all(np.abs(np.abs(poses[:, 0]) - 1.5) <= 0.1 + 1e-12)
+    else:
+        inner = arena.HALF_SIDE_M - 0.5
+        assert np.all(np.abs(poses[:, :2]) <= inner + 1e-12)
+        # spread over the whole arena and every heading, both goals as targets
+        assert np.ptp(poses[:, 0]) > 2.0 and np.ptp(poses[:, 1]) > 2.0 and np.ptp(poses[:, 2]) > 4.0
+        assert set(targets) == {0, 1}
+
+
+def test_arena_start_is_validated() -> None:
+    with pytest.raises(InvalidInputError, match="arena_start"):
+        SimConfig(arena_start="somewhere")  # type: ignore[arg-type]

@@ -229,6 +229,7 @@ def pretrain_config(cell: Cell) -> Any:
         rollout_steps=epoch_steps,
         disturbance="paper",
         episode_length=episode_length,
+        arena_start=rec.start,
         ppo=dataclasses.replace(ppo, lagrange=lag),
     )
 

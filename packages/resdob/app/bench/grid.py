@@ -70,6 +70,9 @@ class ArenaPretrain:
     entropy_coef: float = option(0.0, help="entropy bonus")
     policy_lr: float = option(3e-4, help="policy Adam step size")
     init_log_std: float = option(-0.5, help="initial log-std of the Gaussian policy (action space [-1, 1]²)")
+    start: Literal["goals", "anywhere"] = option(
+        "goals", help="episode starts: at a goal facing the other, or at any pose inside the walls"
+    )
     num_envs: int = option(2, help="arenas stepped together (budgets under 4000 steps use 1)")
     rollout_steps: int = option(
         1000, help="vector steps per update (at most half the budget per env, so there are two updates)"
@@ -82,6 +85,8 @@ class ArenaPretrain:
             raise InvalidInputError("ArenaPretrain: need policy_lr > 0, entropy_coef ≥ 0, finite init_log_std")
         if not (isinstance(self.num_envs, int) and isinstance(self.rollout_steps, int)):
             raise InvalidInputError("ArenaPretrain: num_envs and rollout_steps must be ints")
+        if self.start not in ("goals", "anywhere"):
+            raise InvalidInputError(f"ArenaPretrain: start must be 'goals' or 'anywhere', got {self.start!r}")
         if self.num_envs < 1 or self.rollout_steps < 1:
             raise InvalidInputError("ArenaPretrain: need num_envs ≥ 1 and rollout_steps ≥ 1")
 
@@ -206,10 +211,12 @@ class Scale:
         return cost_limit_for(self.episode_length)
 
 
-ARENA_PRETRAIN_RECIPE = ArenaPretrain(gamma=0.995, entropy_coef=0.001, num_envs=64, rollout_steps=64)
+ARENA_PRETRAIN_RECIPE = ArenaPretrain(gamma=0.995, entropy_coef=0.001, start="anywhere", num_envs=64, rollout_steps=64)
 """The tuned arena pre-training of ``small`` and ``full`` (docs/BENCH.md, "Arena pre-training"): γ = 0.995
-(a ~4 s horizon, two trips), a small entropy bonus, and the training loop's batched layout (64 arenas ×
-64-step rollouts, ≈ 14× the steps per second of 2 × 1000); the rest PPOLagConfig's defaults."""
+(a ~4 s horizon, two trips), a small entropy bonus, episodes that start anywhere in the arena (so the
+policy has seen the poses a safety filter leads the car into, not only the line between the goals), and
+the training loop's batched layout (64 arenas × 64-step rollouts, ≈ 14× the steps per second of 2 × 1000);
+the rest PPOLagConfig's defaults."""
 
 SCALES: dict[str, Scale] = {
     "smoke": Scale(

@@ -9,7 +9,6 @@ boxes, so the car really stops against them.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -19,7 +18,7 @@ from resdob.core import FloatArray, InvalidInputError, SpecArrays, VecReset, Vec
 from resdob.sim import arena
 from resdob.sim.batched.env import BatchedRobotEnv, check_seeds
 from resdob.sim.config import SimConfig
-from resdob.sim.f110_arena import START_NOISE_M, START_NOISE_RAD, _walls
+from resdob.sim.f110_arena import _walls, start_pose
 
 _GOALS = np.asarray(arena.GOALS, dtype=np.float64)
 _WALL_N = np.asarray([w.normal for w in arena.WALLS], dtype=np.float64)
@@ -114,14 +113,9 @@ class BatchedF110Arena(BatchedRobotEnv):
                 self._rngs[i], _ = seeding.np_random(None if seed is None else int(seed))
             rng = self._rngs[i]
             assert rng is not None
-            start = int(rng.integers(2))
-            sx, sy = arena.GOALS[start]
-            to = arena.GOALS[1 - start]
-            yaw = math.atan2(to[1] - sy, to[0] - sx) + rng.uniform(-START_NOISE_RAD, START_NOISE_RAD)
-            x = sx + rng.uniform(-START_NOISE_M, START_NOISE_M)
-            y = sy + rng.uniform(-START_NOISE_M, START_NOISE_M)
-            self._qpos[i, 0] = (x, y, yaw)
-            self._target[i] = 1 - start
+            q, target = start_pose(rng, self.config.arena_start == "anywhere")
+            self._qpos[i, 0] = q
+            self._target[i] = target
         self._reset_physics(rows)
         self.trips[rows] = 0
         self._last_dist[rows] = self._dist()[rows]
