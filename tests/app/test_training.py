@@ -354,3 +354,8 @@ def test_a_run_from_before_the_deadlock_escape_loads_without_it(tmp_path):
     data["safety"]["circulation"] = True
     (tmp_path / "config.json").write_text(json.dumps(data))
     assert load_config(tmp_path).safety.circulation
+    # nor the escape at walls, from before 22 Dec 2026
+    del data["safety"]["circulation_walls"]
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert not load_config(tmp_path).safety.circulation_walls
+    assert TrainConfig().safety.circulation_walls

@@ -9,6 +9,7 @@ from resdob.hil.harness import HarnessConfig
 from resdob.hil.methods import MethodConfig, build_layer, method_config_from_dict
 from resdob.learning import ResidualConfig
 from resdob.methods import SafetyOptions, default_residual_config
+from resdob.safety import CBFFilter
 
 PERIOD_NS = HarnessConfig().period_ns  # 100 Hz
 
@@ -43,6 +44,17 @@ def test_logs_recorded_before_the_escape_replay_without_it():
     assert not method_config_from_dict(data, PERIOD_NS).safety.circulation
 
 
+def test_logs_recorded_before_the_wall_escape_replay_with_circles_only():
+    """The CI logs are such logs: their recorded actions are the circles-only escape's."""
+    assert MethodConfig().safety.circulation_walls  # the default now
+    data = config_to_dict(MethodConfig(method="res-dob-cbf"))
+    del data["safety"]["circulation_walls"]
+    old = method_config_from_dict(data, PERIOD_NS).safety
+    assert old.circulation and not old.circulation_walls
+    flt = build_layer(MethodConfig(method="res-dob-cbf", safety=old), PERIOD_NS).filter
+    assert isinstance(flt, CBFFilter) and flt.config.circulation is not None and not flt.config.circulation.walls
+
+
 def test_new_configs_round_trip_through_the_log_metadata():
     cfg = MethodConfig(method="dob-cbf", safety=SafetyOptions(dob_theta=3.0))
     assert method_config_from_dict(config_to_dict(cfg), PERIOD_NS) == cfg
@@ -57,6 +69,7 @@ def test_old_logs_map_onto_the_shared_options_with_the_cars_former_defaults():
         dob_period_steps=1,
         dob_channels=(0, 1, 2, 3, 4, 5),
         circulation=False,
+        circulation_walls=False,
     )
     assert cfg.residual == ResidualConfig(lr=0.001, seed=3)  # every row learnt, from every state entry
     assert (cfg.method, cfg.model_error, cfg.v_max) == ("res-dob-cbf", 0.5, 1.5)

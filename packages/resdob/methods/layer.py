@@ -130,6 +130,11 @@ class SafetyOptions:
         "(robots that turn in place) or turns clear and backs out (car-like robots); "
         "resdob.safety.circulation, the constraints are unchanged",
     )
+    circulation_walls: bool = option(
+        True,
+        help="car-like robots: the deadlock escape covers walls and corners too (off: circles only, as "
+        "recorded before 22 Dec 2026)",
+    )
 
     def __post_init__(self) -> None:
         if not self.alphas or not all(math.isfinite(a) and a > 0 for a in self.alphas):
@@ -147,10 +152,11 @@ class SafetyOptions:
 def stored_safety_options(safety: dict[str, Any]) -> dict[str, Any]:
     """Safety options read back from a run or a log, with what they ran with filled in.
 
-    ``circulation`` did not exist (and was off) before the deadlock escape; its
-    default is now on, so a stored dict without the key must replay with it off.
+    ``circulation`` did not exist (and was off) before the deadlock escape, and
+    ``circulation_walls`` (the escape at walls) not before 22 Dec 2026; both
+    default to on now, so a stored dict without a key must replay with it off.
     """
-    return safety if "circulation" in safety else {**safety, "circulation": False}
+    return {"circulation": False, "circulation_walls": False, **safety}
 
 
 @dataclass
@@ -231,7 +237,7 @@ def build_safety_layer(
             spec.name,
             alphas=s.alphas,
             gamma_cap=s.gamma_cap,
-            circulation=CirculationConfig() if s.circulation else None,
+            circulation=CirculationConfig(walls=s.circulation_walls) if s.circulation else None,
         ),
     )
     return SafetyLayer(

@@ -104,6 +104,9 @@ class CirculationConfig:
     turn_time_s: float = option(
         0.15, help="Turn-in-place robots: time constant of the turn towards the cone's edge (s)."
     )
+    walls: bool = option(
+        True, help="Car-like robots: escape walls (half-planes) and corners too; off: circles only (before 22 Dec)."
+    )
     speed_state: int = option(3, help="State index of the forward speed v_x.")
     speed_control: int = option(0, help="Control index of the speed command.")
     steer_control: int = option(1, help="Control index of the steering input.")
@@ -254,7 +257,9 @@ def circulate(
     out = np.array(u, dtype=np.float64, copy=True)
     engaged = np.zeros(n_env, dtype=bool)
     kc = specs.num_circles
-    if specs.data.shape[1] == 0 or n_env == 0:
+    circles = specs.data[:, :kc, :]
+    planes = specs.data[:, kc:, :] if cfg.walls else specs.data[:, kc:kc, :]
+    if kc + planes.shape[1] == 0 or n_env == 0:
         return out, engaged
     m_turn = _turn_matrix(model, cfg, x, heading_index)
     if m_turn is not None:
@@ -288,11 +293,8 @@ def circulate(
     c_ref = sign * u[:, ic]
     c_max = np.where(back, -lo[ic], hi[ic])  # most speed in the direction of travel
     c_rev = np.where(back, hi[ic], -lo[ic])  # most speed against it
-    circles = specs.data[:, :kc, :]
     cone = _Cone.of(px, py, th, circles, robot_radius + cfg.margin_m, cfg.lookahead_m, moving)
-    walls = _Walls.of(
-        px, py, cone.ex, cone.ey, specs.data[:, kc:, :], robot_radius, cfg.margin_m, cfg.lookahead_m, moving
-    )
+    walls = _Walls.of(px, py, cone.ex, cone.ey, planes, robot_radius, cfg.margin_m, cfg.lookahead_m, moving)
     # circles and walls side by side, (N, Kc + Kp): barrier value, entry distance, side, blocked
     h_all = np.concatenate([cone.dist - (cone.r_hit - cfg.margin_m), walls.h], axis=1)
     entry_all = np.concatenate([cone.entry, walls.entry], axis=1)
@@ -347,8 +349,8 @@ def circulate(
     # ... unless the way out is shut too (a corner): a way out with less free room than the stall band
     # (measured to the barriers themselves, not the inflated ones) is not taken; the car goes on along
     # the reference's way at full lock instead, so it shuffles out of the corner in a multi-point turn
-    room_out = _room(px, py, th + math.pi, circles, specs.data[:, kc:, :], robot_radius, cfg.lookahead_m)
-    reverse &= room_out > cfg.stall_band_m
+    if cfg.walls:  # (with the walls, as recorded since 22 Dec)
+        reverse &= _room(px, py, th + math.pi, circles, planes, robot_radius, cfg.lookahead_m) > cfg.stall_band_m
     turn = blocked & ~reverse
     # beside an obstacle (not blocked, centre abeam or ahead), a reference that turns towards it is
     # straightened: the car drives on along the tangent instead of being braked against the margin
