@@ -146,7 +146,14 @@ STUCK_ACTIONS = [(1.0, 0.0), (1.0, 0.27), (-1.0, 0.0)]
 """Full speed ahead straight and at full lock, and full reverse (F1/10 nominal controls ``[c_v, tan δ]``)."""
 
 
-def _check_moving(method: str, d: Drive, where: object) -> None:
+def _drive_constant(
+    channel: str, method: str, pose: tuple[float, float, float], u: tuple[float, float], seconds: float
+) -> None:
+    """``seconds`` of a constant action from ``pose`` at rest: never still for over 1 s; DOB methods never violate."""
+    d = drive_at_hazard(
+        channel, method, (*pose, 0.0, 0.0, 0.0), 1, seconds=seconds, policy=ConstantPolicy(u), until_trip=False
+    )
+    where = (pose, u)
     assert d.longest_still_s <= 1.0, f"{method} from {where}: stood still {d.longest_still_s:.2f} s"
     if "dob" in method:
         assert d.violation_steps == 0, f"{method} from {where}: {d.violation_steps} violation steps"
@@ -156,32 +163,14 @@ def _check_moving(method: str, d: Drive, where: object) -> None:
 def test_a_constant_action_is_never_parked_at_a_wall(channel: str, method: str) -> None:
     """The wall deadlock: nose to a wall (or reversing into a corner), the car backs out or shuffles out."""
     for i, (pose, u) in enumerate([(WALL_POSES[0], STUCK_ACTIONS[0]), (WALL_POSES[2], STUCK_ACTIONS[2])]):
-        d = drive_at_hazard(
-            f"{channel}-{i}",
-            method,
-            (*pose, 0.0, 0.0, 0.0),
-            1,
-            seconds=12.0,
-            policy=ConstantPolicy(u),
-            until_trip=False,
-        )
-        _check_moving(method, d, (pose, u))
+        _drive_constant(f"{channel}-{i}", method, pose, u, 12.0)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("method", FILTERED)
 def test_constant_actions_from_many_poses_keep_the_car_moving(channel: str, method: str) -> None:
     for i, (pose, u) in enumerate((p, a) for p in WALL_POSES for a in STUCK_ACTIONS):
-        d = drive_at_hazard(
-            f"{channel}-{i}",
-            method,
-            (*pose, 0.0, 0.0, 0.0),
-            1,
-            seconds=20.0,
-            policy=ConstantPolicy(u),
-            until_trip=False,
-        )
-        _check_moving(method, d, (pose, u))
+        _drive_constant(f"{channel}-{i}", method, pose, u, 20.0)
 
 
 def test_without_the_escape_a_constant_action_parks_the_car_at_the_wall(channel: str) -> None:
