@@ -310,8 +310,6 @@ def circulate(
     rows = np.arange(n_env)
     blocked = blocked_k[rows, k]
     c_cross, c_along, h = cross_all[rows, k], along_all[rows, k], h_all[rows, k]
-    is_wall = k >= kc
-    kw = np.clip(k - kc, 0, None)
     sigma = np.where(np.abs(c_cross) > 1e-9, -np.sign(c_cross), cfg.sense)  # +1: turn left
     # steering that turns the direction of travel left, from the model's yaw column at a usable speed
     x_turn = np.array(x, dtype=np.float64, copy=True)
@@ -326,20 +324,11 @@ def circulate(
     with np.errstate(divide="ignore", invalid="ignore"):
         rho = v_turn / np.abs(yaw_gain * s_lim)
         ox, oy = px - sigma * rho * cone.ey, py + sigma * rho * cone.ex
-        if kc:
-            kc_ = np.minimum(k, kc - 1)
-            cx, cy, c_r = circles[rows, kc_, 0], circles[rows, kc_, 1], cone.r_hit[rows, kc_]
-            d_o = np.hypot(ox - cx, oy - cy)
-            clear_circle = (d_o >= rho + c_r) | (d_o + c_r <= rho)
-        else:
-            clear_circle = np.zeros(n_env, dtype=bool)
-        if walls.normal.shape[1]:
-            nx, ny = walls.normal[rows, kw, 0], walls.normal[rows, kw, 1]
-            gap_o = nx * ox + ny * oy - walls.offset[rows, kw] - robot_radius - cfg.margin_m
-            clear_wall = gap_o >= rho
-        else:
-            clear_wall = np.zeros(n_env, dtype=bool)
-        clear = np.isfinite(rho) & np.where(is_wall, clear_wall, clear_circle)
+        d_o = np.hypot(ox[:, None] - circles[:, :, 0], oy[:, None] - circles[:, :, 1])
+        clear_circles = (d_o >= rho[:, None] + cone.r_hit) | (d_o + cone.r_hit <= rho[:, None])
+        gap_o = walls.normal[:, :, 0] * ox[:, None] + walls.normal[:, :, 1] * oy[:, None] - walls.offset
+        clear_walls = gap_o - robot_radius - cfg.margin_m >= rho[:, None]
+        clear = np.isfinite(rho) & np.concatenate([clear_circles, clear_walls], axis=1)[rows, k]
     near = h < cfg.reverse_band_m
     stalled = (np.abs(v) < cfg.stall_speed) & (h < cfg.stall_band_m)
     backing = v <= -cfg.stall_speed
@@ -349,7 +338,7 @@ def circulate(
     # ... unless the way out is shut too (a corner): a way out with less free room than the stall band
     # (measured to the barriers themselves, not the inflated ones) is not taken; the car goes on along
     # the reference's way at full lock instead, so it shuffles out of the corner in a multi-point turn
-    if cfg.walls:  # (with the walls, as recorded since 22 Dec)
+    if cfg.walls and reverse.any():  # (with the walls, as recorded since 22 Dec)
         reverse &= _room(px, py, th + math.pi, circles, planes, robot_radius, cfg.lookahead_m) > cfg.stall_band_m
     turn = blocked & ~reverse
     # beside an obstacle (not blocked, centre abeam or ahead), a reference that turns towards it is
