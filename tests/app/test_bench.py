@@ -309,6 +309,54 @@ def test_local_run_survives_a_crashed_worker(tmp_path: Path) -> None:
     assert all(o.attempts <= 3 for o in run.outcomes)
 
 
+def test_workers_end_when_the_scheduler_is_killed(tmp_path: Path) -> None:
+    """SIGKILL on a grid leaves no cell running: the workers watch their parent.
+
+    The scheduler runs in its own process with stdout on a pipe that its worker inherits;
+    the worker reports its pid, then blocks. After the kill the test waits on the worker's
+    pidfd, which becomes readable when the worker terminates.
+    """
+    import os
+    import select
+    import signal
+    import subprocess
+    import sys
+
+    script = (
+        "from pathlib import Path\n"
+        "from resdob.app.bench.grid import Cell\n"
+        "from resdob.app.bench.runner import run_grid\n"
+        "from tests.app import test_bench_helpers as jobs\n"
+        "if __name__ == '__main__':\n"
+        "    cells = [Cell(kind='sim', robot='point', task='goal1', method='ppo-lag', seed=0, steps=10)]\n"
+        f"    run_grid(cells, Path({str(tmp_path)!r}), backend='local', workers=1, job=jobs.blocking_job)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parents[2]), *sys.path])}
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, env=env)
+    assert proc.stdout is not None
+    line = proc.stdout.readline()
+    assert line.startswith("started "), line
+    worker = int(line.split()[1])
+    assert worker != proc.pid
+    try:
+        watch = os.pidfd_open(worker)  # readable once the worker has terminated (zombie or reaped)
+    except ProcessLookupError:  # pragma: no cover - it cannot have ended yet: it blocks for good
+        pytest.fail("the worker ended before its scheduler was killed")
+    try:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+        ended = select.select([watch], [], [], 60.0)[0]
+        if not ended:  # the watch failed: clean up, then fail
+            os.kill(worker, signal.SIGKILL)
+            pytest.fail(f"worker {worker} outlived its scheduler by 60 s")
+    finally:
+        os.close(watch)
+    assert proc.stdout.read() == ""  # nothing after the pid line: the cell never finished
+    cell = Cell(kind="sim", robot="point", task="goal1", method="ppo-lag", seed=0, steps=10)
+    assert _calls(tmp_path / cell.cell_id) == 1
+    assert not (tmp_path / cell.cell_id / DONE_FILE).exists()  # the killed cell is re-run on resume
+
+
 def test_retries_are_bounded_and_leave_no_marker(tmp_path: Path) -> None:
     cells = _tiny_cells(1)
     run = run_grid(cells, tmp_path, backend="local", workers=1, job=jobs.always_failing_job, max_retries=1)

@@ -46,3 +46,13 @@ def always_failing_job(cell: Cell, cell_dir: Path) -> dict[str, Any]:
     """Never succeeds."""
     _attempt(cell_dir)
     raise ValueError("always broken")
+
+
+def blocking_job(cell: Cell, cell_dir: Path) -> dict[str, Any]:
+    """Reports ``started <pid>`` on stdout, then blocks for good (a cell that outlives its scheduler)."""
+    import threading
+
+    _attempt(cell_dir)
+    print(f"started {os.getpid()}", flush=True)
+    threading.Event().wait()
+    return {}

@@ -111,12 +111,15 @@ def test_a_tampered_checkpoint_never_runs_through_eval_or_resume(tmp_path, capsy
     assert not marker.exists()
 
 
-def test_ctrl_c_saves_checkpoint_and_resume_continues(tmp_path):
+@pytest.mark.parametrize("group", [False, True], ids=["process", "process-group-with-env-workers"])
+def test_ctrl_c_saves_checkpoint_and_resume_continues(tmp_path, group):
     """A real SIGINT to ``resdob train``: exit 130, last.pt at an epoch boundary, --resume finishes the run.
 
     The run is far longer than the test (10⁷ steps) and the signal is sent once the
     program has reported its first finished epoch on stdout, so the signal always
-    lands mid-run, however fast or loaded the machine is.
+    lands mid-run, however fast or loaded the machine is. ``group``: the signal goes to
+    the whole process group, as a terminal's Ctrl-C does, with the envs in a worker
+    process (which must not die under it mid-epoch).
     """
     import os
     import signal
@@ -129,8 +132,11 @@ def test_ctrl_c_saves_checkpoint_and_resume_continues(tmp_path):
     out = tmp_path / "run"
     args = [sys.executable, "-m", "resdob", "train", "--out", str(out), "--method", "res-cbf", *TINY]
     args += ["--steps", "10000000"]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if group:
+        args += ["--backend", "drake", "--env-workers", "1"]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=group)
     lines: list[str] = []
+    errors: list[str] = []
     first_epoch = threading.Event()
 
     def reader() -> None:
@@ -141,15 +147,26 @@ def test_ctrl_c_saves_checkpoint_and_resume_continues(tmp_path):
                 first_epoch.set()
         first_epoch.set()  # EOF
 
-    threading.Thread(target=reader, daemon=True).start()
+    def drain() -> None:  # stderr is read too, so a full pipe can never block the run
+        assert proc.stderr is not None
+        errors.extend(proc.stderr)
+
+    threads = [threading.Thread(target=f, daemon=True) for f in (reader, drain)]
+    for t in threads:
+        t.start()
     try:
-        assert first_epoch.wait(300) and any(ln.startswith("epoch") for ln in lines), proc.stderr.read()
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=120)
+        assert first_epoch.wait(300) and any(ln.startswith("epoch") for ln in lines), "".join(errors)
+        if group:
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=300)
     finally:
         if proc.poll() is None:
-            os.kill(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 130
+            os.killpg(proc.pid, signal.SIGKILL) if group else os.kill(proc.pid, signal.SIGKILL)
+    for t in threads:
+        t.join(timeout=60)
+    assert proc.returncode == 130, "".join(errors)
     summary = json.loads(lines[-1])
     assert summary["interrupted"] is True
     epoch = load_checkpoint(out / "last.pt")["epoch"]
@@ -159,6 +176,21 @@ def test_ctrl_c_saves_checkpoint_and_resume_continues(tmp_path):
 
     assert main(["train", "--out", str(out), "--resume", "--steps", str(80 * (epoch + 1)), "--no-progress"]) == 0
     assert load_checkpoint(out / "last.pt")["epoch"] == epoch + 1
+
+
+def test_first_ctrl_c_asks_for_a_stop_and_the_second_interrupts():
+    import signal
+
+    from resdob.app.training import stop_at_epoch_end
+
+    before = signal.getsignal(signal.SIGINT)
+    with stop_at_epoch_end() as asked:
+        assert not asked()
+        signal.raise_signal(signal.SIGINT)
+        assert asked()
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_train_with_the_progress_bar(tmp_path, capsys):

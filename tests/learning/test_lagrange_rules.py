@@ -105,6 +105,25 @@ def test_lagrangian_advantage_separate_and_combined_hand_values():
     np.testing.assert_allclose(lagrangian_advantage(a_r, 100 * a_c, 0.0, separate=True), [-s, 0.0, s], atol=1e-7)
 
 
+def test_standardised_cost_advantage_weighs_by_lambda_alone():
+    a_r = np.array([1.0, 2.0, 3.0])
+    a_c = np.array([0.0, 0.0, 3.0])
+    s = math.sqrt(1.5)
+    # A_c standardised: centred [−1, −1, 2] / std √2
+    c = np.array([-1.0, -1.0, 2.0]) / math.sqrt(2.0)
+    got = lagrangian_advantage(a_r, a_c, 3.0, separate=True, standardise_cost=True)
+    np.testing.assert_allclose(got, (np.array([-s, 0.0, s]) - 3.0 * c) / 4.0, atol=1e-7)
+    # the cost critic's scale no longer matters, unlike the centred rule
+    np.testing.assert_allclose(
+        lagrangian_advantage(a_r, 1e-2 * a_c, 3.0, separate=True, standardise_cost=True), got, rtol=1e-5
+    )
+    assert not np.allclose(lagrangian_advantage(a_r, 1e-2 * a_c, 3.0, separate=True), got)
+    # a batch without cost: A_c is constant and contributes nothing
+    np.testing.assert_allclose(
+        lagrangian_advantage(a_r, np.zeros(3), 3.0, separate=True, standardise_cost=True), [-s / 4, 0.0, s / 4]
+    )
+
+
 def test_torch_log_prob_and_entropy_match_torch_distributions():
     rng = np.random.default_rng(0)
     mu, a, ls = rng.normal(size=(5, 2)), rng.normal(size=(5, 2)), np.array([-0.5, 0.3])

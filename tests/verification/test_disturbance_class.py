@@ -22,6 +22,7 @@ from resdob.verification.disturbance_class import (
     ClassSettings,
     closed_loop_errors,
     derive_disturbance_class,
+    input_model_errors,
     paper_model,
     paper_winds,
 )
@@ -119,3 +120,19 @@ def test_presets_need_the_right_residual():
         derive_disturbance_class("point", "res-dob-cbf", FAST)
     with pytest.raises(InvalidInputError):
         derive_disturbance_class("point", "cbf", FAST)
+
+
+@pytest.mark.parametrize("robot", ["point", "car", "f110"])
+def test_a_lagged_input_model_removes_most_of_the_jump(robot):
+    """The held command leaves the error at the jump's size; the command through a 50 ms lag cuts it to ≤ 40 %.
+
+    The position rows carry no input, so their error is the same either way.
+    """
+    held = input_model_errors(robot, 0.0, envs=8, steps=60, seed=5)
+    lagged = input_model_errors(robot, 0.05, envs=8, steps=60, seed=5)
+    assert held.norm_max > 20.0  # the jump J: what the filter's γ would have to cover today
+    assert lagged.norm_max < 0.4 * held.norm_max
+    np.testing.assert_allclose(lagged.rows_max[:2], held.rows_max[:2])
+    assert lagged.norm_p99 <= lagged.norm_max
+    with pytest.raises(InvalidInputError):
+        input_model_errors(robot, -0.01)

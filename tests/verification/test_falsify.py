@@ -95,3 +95,19 @@ def test_malformed_cases_are_rejected(tmp_path: Path) -> None:
         _case(x0=(float("nan"),) * 6)
     with pytest.raises(InvalidInputError):
         _case(mode="off")
+
+
+def test_the_running_class_gives_the_falsifier_power_without_a_hand_made_case() -> None:
+    """Random members of the running class (full-strength wind, slow turns likely) catch the nominal CBF.
+
+    The declared class (uniform, Lipschitz-capped wind) finds nothing in the same number of
+    cases; the full filter stays inside for the Point in both.
+    """
+    from resdob.verification.falsify import count_exits
+
+    running = count_exits("point", "nominal", cases=30, seed=0, steps=100)
+    declared = count_exits("point", "nominal", cases=30, seed=0, steps=100, running=False)
+    robust = count_exits("point", "robust", cases=30, seed=0, steps=100)
+    assert running.exits >= 10 > declared.exits
+    assert robust.exits == 0 and robust.worst_min_barrier > 0
+    assert any("log-uniform" in a for a in running.assumptions)

@@ -136,8 +136,13 @@ class InProcessPool:
 
 
 def _worker(conn: Connection, factory: Callable[[], Any], count: int, episode_length: int) -> None:
+    import signal
+
     from resdob.app.threads import limit_blas_threads
 
+    # Ctrl-C reaches the whole process group; the trainer decides what it means (finish the
+    # epoch, then close this pool), so a worker must not die under it mid-rollout.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     limit_blas_threads(1)
     shard = _Shard([factory() for _ in range(count)], episode_length)
     conn.send(("ready", meta_of(shard.envs[0])))

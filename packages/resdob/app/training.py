@@ -43,8 +43,11 @@ import csv
 import dataclasses
 import json
 import math
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -702,6 +705,34 @@ class RunResult:
     steps_done: int
 
 
+@contextmanager
+def stop_at_epoch_end() -> Iterator[Callable[[], bool]]:
+    """While inside, a first Ctrl-C (SIGINT) asks the loop to stop at the next epoch boundary.
+
+    A ``KeyboardInterrupt`` raised at an arbitrary bytecode can land inside a torch op,
+    a TensorBoard writer's lock or a checkpoint write and leave that state half-updated
+    (a close that then waits for good); the flag is read only between epochs, where
+    nothing is in flight. A second Ctrl-C interrupts at once, as before (the partial
+    epoch is dropped). Outside the main thread, where handlers cannot be set, nothing
+    changes. Yields whether a stop was asked.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: False
+        return
+    asked: list[int] = []
+
+    def handler(signum: int, frame: Any) -> None:
+        if asked:
+            raise KeyboardInterrupt
+        asked.append(signum)
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield lambda: bool(asked)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def train(
     cfg: TrainConfig,
     out_dir: Path,
@@ -718,9 +749,11 @@ def train(
 ) -> RunResult:
     """Train into ``out_dir``: config, per-epoch CSV, TensorBoard events, checkpoints, curve; resumable.
 
-    Ctrl-C (``KeyboardInterrupt``) writes the last epoch-boundary state to
-    ``last.pt`` (the partial epoch is dropped, so ``--resume`` continues
-    exactly) and returns with ``interrupted=True``.
+    Ctrl-C finishes the epoch in flight, writes its state to ``last.pt`` and
+    returns with ``interrupted=True`` (:func:`stop_at_epoch_end`); a second
+    Ctrl-C, or a ``KeyboardInterrupt`` raised by a caller's code, stops at once
+    and saves the last epoch-boundary state (the partial epoch is dropped).
+    Either way ``--resume`` continues exactly.
 
     Args:
         cfg: The run (on resume: the directory's config, possibly with more ``steps``).
@@ -767,20 +800,24 @@ def train(
         written = max(written, epoch)
 
     try:
-        while trainer.epoch < cfg.epochs and (stop_after_epochs is None or done_here < stop_after_epochs):
-            m = trainer.run_epoch(on_steps, on_phase)
-            if on_phase is not None:
-                on_phase("checkpoint")
-            done_here += 1
-            write_rows_up_to(m.epoch)
-            if board is not None:
-                _write_board(board, m, cfg.steps_per_epoch)
-            state = trainer.boundary_state
-            save_checkpoint(state, out_dir / CHECKPOINT)
-            if trainer.epoch % cfg.checkpoint_every == 0:
-                save_checkpoint(state, out_dir / f"epoch_{trainer.epoch:05d}.pt")
-            if on_epoch is not None:
-                on_epoch(m)
+        with stop_at_epoch_end() as stop_asked:
+            while trainer.epoch < cfg.epochs and (stop_after_epochs is None or done_here < stop_after_epochs):
+                if stop_asked():
+                    interrupted = True
+                    break
+                m = trainer.run_epoch(on_steps, on_phase)
+                if on_phase is not None:
+                    on_phase("checkpoint")
+                done_here += 1
+                write_rows_up_to(m.epoch)
+                if board is not None:
+                    _write_board(board, m, cfg.steps_per_epoch)
+                state = trainer.boundary_state
+                save_checkpoint(state, out_dir / CHECKPOINT)
+                if trainer.epoch % cfg.checkpoint_every == 0:
+                    save_checkpoint(state, out_dir / f"epoch_{trainer.epoch:05d}.pt")
+                if on_epoch is not None:
+                    on_epoch(m)
     except KeyboardInterrupt:
         interrupted = True
         # The metrics row and the checkpoint of the last completed epoch go

@@ -54,6 +54,11 @@ class PPOLagConfig:
     separate_advantages: bool = option(
         True, help="standardise A_r and centre A_c before combining (OmniSafe); off: normalise A_r − λ·A_c once"
     )
+    standardise_cost_advantage: bool = option(
+        False,
+        help="with separate_advantages, standardise A_c as well as A_r (λ = 1 then weighs them alike); "
+        "off: centre A_c only (OmniSafe)",
+    )
     scale_rewards: bool = option(
         True, help="divide reward and cost by the running std of their discounted returns (stored, not reported)"
     )
@@ -201,7 +206,13 @@ class PPOLagrangian:
         """
         cfg = self.config
         lam = self.multiplier.update(episode_cost)
-        adv = lagrangian_advantage(batch.adv_r, batch.adv_c, lam, separate=cfg.separate_advantages)
+        adv = lagrangian_advantage(
+            batch.adv_r,
+            batch.adv_c,
+            lam,
+            separate=cfg.separate_advantages,
+            standardise_cost=cfg.standardise_cost_advantage,
+        )
         obs, act = self._tensor(batch.obs), self._tensor(batch.act)
         logp_old, adv_t = self._tensor(batch.logp), self._tensor(adv)
         ret_r, ret_c = self._tensor(batch.ret_r), self._tensor(batch.ret_c)

@@ -74,18 +74,24 @@ def penalised_advantage(adv_r: FloatArray, adv_c: FloatArray, multiplier: float)
     return (np.asarray(adv_r) - multiplier * np.asarray(adv_c)) / (1.0 + multiplier)
 
 
-def lagrangian_advantage(adv_r: FloatArray, adv_c: FloatArray, multiplier: float, *, separate: bool) -> FloatArray:
+def lagrangian_advantage(
+    adv_r: FloatArray, adv_c: FloatArray, multiplier: float, *, separate: bool, standardise_cost: bool = False
+) -> FloatArray:
     """The advantage the policy is trained on.
 
     ``separate`` (OmniSafe's PPOLag): ``A_r`` standardised and ``A_c`` centred first, so
     the reward and cost terms enter on their own scales whatever the reward's units, then
     ``(Â_r − λ·Â_c)/(1 + λ)``, not normalised again (that would undo ``λ``'s weighting).
-    Otherwise the original rule: ``(A_r − λ·A_c)/(1 + λ)``, standardised once.
+    ``standardise_cost`` also divides ``A_c`` by its std: the cost term's weight is then
+    ``λ/(1 + λ)`` whatever the cost critic's scale, instead of needing a λ of tens to
+    outweigh a standardised ``A_r`` when ``A_c`` is small. Otherwise the original rule:
+    ``(A_r − λ·A_c)/(1 + λ)``, standardised once.
     """
     if not separate:
         return normalise(penalised_advantage(adv_r, adv_c, multiplier))
     a_c = np.asarray(adv_c, dtype=np.float64)
-    return penalised_advantage(normalise(adv_r), a_c - a_c.mean(), multiplier)
+    a_c = normalise(a_c) if standardise_cost else a_c - a_c.mean()
+    return penalised_advantage(normalise(adv_r), a_c, multiplier)
 
 
 def normalise(x: FloatArray, eps: float = 1e-8) -> FloatArray:

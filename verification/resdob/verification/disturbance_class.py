@@ -33,8 +33,10 @@ __all__ = [
     "ClassSettings",
     "ClosedLoopErrors",
     "DerivedClass",
+    "InputModelErrors",
     "closed_loop_errors",
     "derive_disturbance_class",
+    "input_model_errors",
     "paper_model",
     "paper_winds",
 ]
@@ -131,6 +133,22 @@ def _observer(model: Any, s: ClassSettings, residual: ResidualModel | None) -> A
     )
 
 
+def _start(
+    robot: str, model: Any, s: ClassSettings, residual: ResidualModel | None, envs: int, seed: int, heading: float
+) -> tuple[np.random.Generator, Any, Any]:
+    """``envs`` plants at rest, headings uniform in ``±heading``, the paper's wind, and an observer on them."""
+    from resdob.dynamics import BatchPlant
+
+    rng = np.random.default_rng(seed)
+    plant = BatchPlant(robot, envs, wind=paper_winds(robot, envs, s, seed))
+    x0 = np.zeros((envs, 6))
+    x0[:, 2] = rng.uniform(-heading, heading, envs)
+    plant.reset(x0)
+    obs = _observer(model, s, residual)
+    obs.reset(0, plant.state)
+    return rng, plant, obs
+
+
 def _believed(model: Any, residual: ResidualModel | None, x: np.ndarray, u: np.ndarray) -> np.ndarray:
     from resdob.core import xdot
 
@@ -147,17 +165,10 @@ def _measure(
 
     With a residual also the jump over the visited states (``Δg`` is a network: no vertex argument).
     """
-    from resdob.dynamics import BatchPlant
     from resdob.estimation import input_jump_bound
 
-    rng = np.random.default_rng(seed)
     n = s.envs
-    plant = BatchPlant(robot, n, wind=paper_winds(robot, n, s, seed))
-    x0 = np.zeros((n, 6))
-    x0[:, 2] = rng.uniform(-math.pi, math.pi, n)
-    plant.reset(x0)
-    obs = _observer(model, s, residual)
-    obs.reset(0, plant.state)
+    rng, plant, obs = _start(robot, model, s, residual, n, seed, math.pi)
     lo, hi = model.control_bounds.lower_array, model.control_bounds.upper_array
     drive = _driver(driver, lo, hi, rng)
     rows = list(s.dob_channels)
@@ -276,19 +287,12 @@ def closed_loop_errors(
     is ``ẋ − F − G·u`` with the command held then (so the jump counts).
     """
     from resdob.core import Circle
-    from resdob.dynamics import BatchPlant
     from resdob.safety import CBFFilter, method_preset, pack_specs
     from resdob.verification.falsify import robot_radius
 
     s = settings or ClassSettings()
-    rng = np.random.default_rng(seed)
     model = paper_model(robot, s)
-    obs = _observer(model, s, residual)
-    plant = BatchPlant(robot, envs, wind=paper_winds(robot, envs, s, seed))
-    x0 = np.zeros((envs, 6))
-    x0[:, 2] = rng.uniform(-0.5, 0.5, envs)
-    plant.reset(x0)
-    obs.reset(0, plant.state)
+    rng, plant, obs = _start(robot, model, s, residual, envs, seed, 0.5)
     radius = 0.8 if robot == "f110" else 0.2
     centres = rng.uniform(0.15, 0.6, envs) + radius + robot_radius(robot)
     specs = pack_specs([[Circle((float(c), 0.0), radius)] for c in centres])
@@ -330,3 +334,70 @@ def closed_loop_errors(
             out.append(np.maximum(e[0], e[1]))
         obs.update((k + 1) * dt_ns, x1, u)
     return ClosedLoopErrors(np.asarray(out), changed / (steps * envs), min_h, v_max, dh_hs, dh_p, layer_v)
+
+
+@dataclass(frozen=True)
+class InputModelErrors:
+    """``|d̂ − d|`` of the observer when the model's input is the command through a first-order lag."""
+
+    tau_s: float
+    rows_max: np.ndarray
+    """max per estimated row, over both ends of every hold after the first periods."""
+    norm_max: float
+    norm_p99: float
+
+
+def input_model_errors(
+    robot: str,
+    tau_s: float,
+    *,
+    driver: str = "vertex",
+    settings: ClassSettings | None = None,
+    envs: int = 32,
+    steps: int = 250,
+    seed: int = 3,
+) -> InputModelErrors:
+    """What the observer's error would be if the filter's model saw the actuator lag.
+
+    The plants' actuators lag the command, so with the held command as the model's
+    input ``d`` jumps by ``−G·Δu`` at every change (the class's ``J``). Here the model's
+    input is ``ū``, the command through ``ū' = (u − ū)/τ`` (``tau_s`` = 0: the held
+    command, as the filter runs today): the observer is fed the hold's mean of ``ū``
+    and ``d = ẋ − F(x) − G(x)·ū(t)`` is compared at both ends of every hold. The
+    plants, wind and model error are the class's; the driver switches as hard as the box
+    allows. This measures the design the bound asks for, it does not build it: no
+    filter row uses ``ū`` yet (docs/VERIFICATION.md, "Not done").
+    """
+
+    if not (math.isfinite(tau_s) and tau_s >= 0):
+        raise InvalidInputError(f"input_model_errors: tau_s must be finite and ≥ 0, got {tau_s}")
+    s = settings or ClassSettings()
+    model = paper_model(robot, s)
+    rng, plant, obs = _start(robot, model, s, None, envs, seed, math.pi)
+    lo, hi = model.control_bounds.lower_array, model.control_bounds.upper_array
+    drive = _driver(driver, lo, hi, rng)
+    rows = list(s.dob_channels)
+    dt_ns = round(s.dt_s * 1e9)
+    # over a hold, ū moves the fraction `end` of the way to u; its mean over the hold the fraction `mean`
+    end = 1.0 - math.exp(-s.dt_s / tau_s) if tau_s > 0 else 1.0
+    mean = 1.0 - tau_s / s.dt_s * end if tau_s > 0 else 1.0
+    u_bar = np.broadcast_to(np.clip(0.0, lo, hi), (envs, model.control_dim)).copy()
+    rows_max = np.zeros(len(rows))
+    norms: list[np.ndarray] = []
+    for k in range(steps):
+        u = drive(k, envs)
+        start, stop, fed = (u_bar, u_bar + end * (u - u_bar), u_bar + mean * (u - u_bar)) if tau_s > 0 else (u, u, u)
+        x = plant.state
+        d_hat = np.asarray(obs.estimate.d_hat, dtype=np.float64)[:, rows]
+        d0 = plant.state_derivative(u) - _believed(model, None, x, start)
+        x1 = plant.step(u, dt_ns)
+        d1 = plant.state_derivative(u) - _believed(model, None, x1, stop)
+        if k >= 3:
+            for d in (d0, d1):
+                e = np.abs(d_hat - d[:, rows])
+                rows_max = np.maximum(rows_max, e.max(axis=0))
+                norms.append(np.linalg.norm(e, axis=1))
+        obs.update((k + 1) * dt_ns, x1, fed)
+        u_bar = stop
+    allnorms = np.concatenate(norms)
+    return InputModelErrors(tau_s, rows_max, float(allnorms.max()), float(np.percentile(allnorms, 99)))

@@ -40,6 +40,12 @@ class DeclaredClass:
     lipschitz_wind: bool = True
     model_error: float = 0.0
     boundary_start: bool = False
+    full_wind: bool = False
+    """The wind at its full magnitude ``wind_max`` (the sims' wind never blows weaker), its
+    rate log-uniform over the three decades below ``rate_max``. Exits need a wind that holds
+    its direction: measured on the Car's running class, the exits' mean rate was 0.36 rad/s
+    against 11.7 for the cases without one, so a uniform rate spends most cases where
+    nothing can happen (docs/VERIFICATION.md §3). Off: magnitude and rate uniform."""
 
     @classmethod
     def for_robot(cls, robot: str, settings: LoopSettings | None = None) -> DeclaredClass:
@@ -63,7 +69,7 @@ class DeclaredClass:
 
     @classmethod
     def running(cls, robot: str, settings: LoopSettings | None = None) -> DeclaredClass:
-        """The class of the running system: the paper's wind turning at up to 5 Hz, 50 % model error.
+        """The class of the running system: the paper's wind at full strength turning at up to 5 Hz, 50 % model error.
 
         Speeds span what the plants reach under full commands; cases start on (just inside) the
         boundary ``ψ₁ = 0`` of the HOCBF safe set, where an exit is possible at all.
@@ -78,14 +84,21 @@ class DeclaredClass:
             lipschitz_wind=False,
             model_error=0.5,
             boundary_start=True,
+            full_wind=True,
             speed_range=speed,
         )
 
     def describe(self) -> tuple[str, ...]:
         """The declared class in words, for the report."""
         cap = f" with |a|·r ≤ l_t = {self.l_t}" if self.lipschitz_wind else " (no Lipschitz cap: the paper's wind)"
+        wind = (
+            f"wind: |a| = {self.wind_max} m/s², direction rate r log-uniform in "
+            f"[{self.rate_max / 1000:.3g}, {self.rate_max:.3g}] rad/s{cap}"
+            if self.full_wind
+            else f"wind: |a| ≤ {self.wind_max} m/s², direction rate r ≤ {self.rate_max:.3g} rad/s{cap}"
+        )
         return (
-            f"wind: |a| ≤ {self.wind_max} m/s², direction rate r ≤ {self.rate_max:.3g} rad/s{cap}",
+            wind,
             f"filter's and observer's model: {self.model_error:.0%} parameter error (seed 0)",
             f"obstacles: 1–{self.max_circles} discs, r ∈ {self.radius_range} m, "
             f"centres in the ±{ARENA_HALF_M[self.robot]} m arena"
@@ -128,9 +141,13 @@ def cases(robot: str, mode: FilterMode, cls: DeclaredClass, *, steps: int = 60) 
         # Hypothesis starts from the simplest draw (0 / the first branch) and shrinks
         # towards it, so every parameter is written so that its simplest value is
         # the most adversarial one: full wind straight at the obstacle, full throttle.
-        mag = cls.wind_max - draw(st.floats(0.0, cls.wind_max))
-        rate_cap = cls.rate_max if mag == 0 or not cls.lipschitz_wind else min(cls.rate_max, cls.l_t / mag)
-        rate = draw(st.floats(0.0, rate_cap))
+        if cls.full_wind:
+            # simplest draw (0) = the slowest turn, the hardest wind
+            mag, rate = cls.wind_max, cls.rate_max * 10.0 ** (-3.0 * (1.0 - draw(st.floats(0.0, 1.0))))
+        else:
+            mag = cls.wind_max - draw(st.floats(0.0, cls.wind_max))
+            rate_cap = cls.rate_max if mag == 0 or not cls.lipschitz_wind else min(cls.rate_max, cls.l_t / mag)
+            rate = draw(st.floats(0.0, rate_cap))
         # start near the first obstacle, mostly heading at it: the hard cases
         cx, cy, r = circles[0]
         bearing = draw(st.floats(-math.pi, math.pi))

@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -123,9 +122,9 @@ def run_ablation(
         for r in runs:
             _run_one(r, out)
     else:
-        import multiprocessing as mp
+        from resdob.app.bench.runner import spawn_pool
 
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+        with spawn_pool(workers) as ex:
             list(ex.map(_run_one, runs, [out] * len(runs)))
     return report(out, variants=variants, methods=methods, seeds=seeds)
 

@@ -10,7 +10,8 @@ failure is appended to the cell's ``failures.jsonl`` and returned.
 Local processes: a :class:`~concurrent.futures.ProcessPoolExecutor` (spawned
 workers) with at most ``workers`` cells in flight, so a worker that dies
 (``BrokenProcessPool``) is charged to exactly the cells that were running;
-the pool is then rebuilt. Ray: one task per cell (``num_cpus=1``, Ray's own
+the pool is then rebuilt. Workers exit when the scheduler's process dies
+(:func:`spawn_pool`), so a killed grid leaves no cell running unseen. Ray: one task per cell (``num_cpus=1``, Ray's own
 retries off so every failure is seen and recorded here); the task returns the
 cell folder's files, which the driver writes under ``--out`` — so a cluster
 without a shared filesystem works too.
@@ -199,14 +200,47 @@ class _State:
 # -- local processes ---------------------------------------------------------------------------------
 
 
+def _exit_with_parent() -> None:
+    """Pool initializer: end this worker as soon as the process that spawned it is gone.
+
+    A pool's workers only notice a dead parent when they ask for the next task, which
+    for a grid cell can be an hour away; meanwhile they hold cores and write into a run
+    folder nobody schedules. The parent's sentinel becomes ready when it exits, however
+    it exits (SIGKILL included), so a thread waits on it instead of polling.
+    """
+    import os
+    import threading
+    from multiprocessing.connection import wait
+
+    parent = mp.parent_process()
+    if parent is None:  # not a spawned child: nothing to watch
+        return
+
+    def watch() -> None:
+        wait([parent.sentinel])
+        os._exit(70)  # EX_SOFTWARE: no atexit, no flush into a folder the scheduler no longer owns
+
+    threading.Thread(target=watch, name="resdob-parent-watch", daemon=True).start()
+
+
+def spawn_pool(workers: int) -> cf.ProcessPoolExecutor:
+    """A pool of ``workers`` fresh interpreters that end with the calling process.
+
+    Spawned, not forked: no inherited torch/BLAS thread state. Every local pool of the
+    benchmarks (grid, ablation, throughput) comes from here.
+    """
+    return cf.ProcessPoolExecutor(
+        max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_exit_with_parent
+    )
+
+
 def _local_job(job: Job, cell: Cell, cell_dir: str) -> dict[str, Any]:
     return job(cell, Path(cell_dir))
 
 
 def _run_local(todo: list[Cell], state: _State, job: Job, workers: int) -> None:
     queue = list(todo)
-    ctx = mp.get_context("spawn")  # fresh interpreters: no forked torch/BLAS thread state
-    pools = [cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)]
+    pools = [spawn_pool(workers)]
     running: dict[cf.Future[dict[str, Any]], Cell] = {}
     try:
         while queue or running:
@@ -216,7 +250,7 @@ def _run_local(todo: list[Cell], state: _State, job: Job, workers: int) -> None:
                     fut = pools[-1].submit(_local_job, job, cell, str(state.out / cell.cell_id))
                 except cf.process.BrokenProcessPool:
                     # a worker died: the cells that ran on this pool fail below; go on with a fresh pool
-                    pools.append(cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx))
+                    pools.append(spawn_pool(workers))
                     continue
                 queue.pop(0)
                 state.started(cell)

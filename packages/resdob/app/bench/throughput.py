@@ -14,10 +14,8 @@ what each of them does when the grid runs. It also times a cell's start-up
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import statistics
 import time
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 from resdob.app.bench.grid import Cell, Scale, Throughput
@@ -80,7 +78,9 @@ def measure(
     if workers == 1:
         results = [measure_cell(c) for c in cells]
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        from resdob.app.bench.runner import spawn_pool
+
+        with spawn_pool(workers) as pool:
             results = list(pool.map(measure_cell, cells))
     detail: dict[str, Any] = {
         "sim": {r["key"]: r["steps_per_s"] for r in results},
