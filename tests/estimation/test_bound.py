@@ -92,6 +92,24 @@ def test_explicit_theta_overrides_the_derived_one():
     assert DisturbanceAssumptions(l_t=0.0, b_d=0.7).theta_bound == 0.7
 
 
+def test_a_given_gamma_replaces_the_steady_bound_and_keeps_the_lag_growth():
+    declared = DisturbanceAssumptions(l_t=2.0, theta=5.0)
+    given_ = DisturbanceAssumptions(l_t=2.0, theta=5.0, gamma=31.7)
+    T = 0.02
+    assert error_bound(given_, a=1.0, T=T, state_dim=4) == pytest.approx(31.7, rel=1e-12)
+    for lag in (0.06, 0.2):  # missed samples: the declared class's growth on top
+        grow = error_bound(declared, a=1.0, T=T, state_dim=4, lag=lag) - error_bound(declared, a=1.0, T=T, state_dim=4)
+        assert error_bound(given_, a=1.0, T=T, state_dim=4, lag=lag) == pytest.approx(31.7 + grow, rel=1e-12)
+    assert given_.scaled(2.0).gamma == pytest.approx(63.4)
+    # a given γ below the declared one is the user's to make; the bound never goes negative
+    tiny = DisturbanceAssumptions(l_t=2.0, theta=5.0, gamma=0.0)
+    assert error_bound(tiny, a=1.0, T=T, state_dim=4) == pytest.approx(0.0, abs=1e-12)
+    assert error_bound(tiny, a=1.0, T=T, state_dim=4, lag=0.0) == 0.0
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(InvalidInputError):
+            DisturbanceAssumptions(l_t=1.0, gamma=bad)
+
+
 # ---------------------------------------------------------------- robust margin
 
 

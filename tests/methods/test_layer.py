@@ -82,6 +82,19 @@ def test_every_method_has_a_spec_in_the_papers_order():
     assert all(METHODS[n].name == n and METHODS[n].description for n in METHOD_NAMES)
 
 
+def test_a_given_gamma_reaches_the_observer_and_the_default_keeps_gamma_of_t():
+    default = build_safety_layer("dob-cbf", model=MODEL, robot_radius=0.1, period_s=0.02)
+    assert default.observer.nominal_bound == pytest.approx(0.358, abs=5e-4)  # type: ignore[union-attr]
+    opts = SafetyOptions(dob_gamma=31.7)
+    for name in ("dob-cbf", "res-dob-cbf"):
+        layer = build_safety_layer(name, model=MODEL, robot_radius=0.1, period_s=0.02, options=opts)
+        assert layer.observer.nominal_bound == pytest.approx(31.7)  # type: ignore[union-attr]
+    with pytest.raises(InvalidInputError, match="dob_gamma"):
+        SafetyOptions(dob_gamma=-0.1)
+    with pytest.raises(InvalidInputError, match="dob_gamma"):
+        SafetyOptions(dob_gamma=float("inf"))
+
+
 def test_bad_options_and_arguments_are_rejected():
     with pytest.raises(InvalidInputError):
         SafetyOptions(alphas=())

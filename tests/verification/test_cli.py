@@ -55,6 +55,20 @@ def test_verify_dob_bound_fails_on_the_running_system_unless_narrowed(
     assert "| check | name |" in md and "γ(T)" in md
 
 
+def test_verify_dob_bound_passes_the_audit_with_the_derived_gamma(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--safety-dob-gamma`` set to the Point's derived class γ: the filter's γ covers the running system."""
+    args = ["verify", "dob-bound", "--robot", "point", "--no-sweep", "--out", str(tmp_path), "--json"]
+    assert main([*args, "--safety-dob-gamma", "31.7"]) == 0
+    audit = json.loads((tmp_path / "report.json").read_text())["checks"][1]
+    assert audit["passed"] and not audit["result"].startswith("NOT COVERED")
+    m = audit["details"]["measured"]
+    assert m["filter γ"] == pytest.approx(31.7) and m["max ‖d̂ − d‖"] <= 31.7
+    capsys.readouterr()
+    assert main([*args, "--safety-dob-gamma", "-1"]) == 2  # rejected, not run
+
+
 def test_verify_rejects_bad_arguments() -> None:
     with pytest.raises(SystemExit) as exc:
         main(["verify", "everything"])

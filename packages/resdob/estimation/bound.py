@@ -19,6 +19,7 @@ gains this is the familiar ``γ(T) = √n·(2ηT + (1 − e^{−aT})·θ)``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -53,6 +54,11 @@ class DisturbanceAssumptions:
         theta: Explicit bound ``θ`` on ``‖d‖₂`` over the state set (overrides
             the derived one).
         phi: Bound ``φ`` on ``‖ẋ‖₂`` over the state set.
+        gamma: A bound on ``‖d̂ − d‖`` established elsewhere (e.g. the held-input
+            class that ``resdob.verification.disturbance_class`` derives for the
+            running system), used instead of ``γ(2T)`` from ``θ`` and ``η``. An
+            estimate used later than the steady lag ``2T`` (missed samples) still
+            gets the declared class's growth on top: ``gamma + γ(L) − γ(2T)``.
     """
 
     l_t: float = option(help="Lipschitz constant of d in time (units of d per second).")
@@ -61,6 +67,7 @@ class DisturbanceAssumptions:
     state_radius: float | None = option(None, help="Radius r of the state set ||x|| <= r (derives theta).")
     theta: float | None = option(None, help="Explicit bound on ||d|| over the state set (overrides b_d + l_d*r).")
     phi: float | None = option(None, help="Bound on ||x_dot|| over the state set (needed when l_d > 0).")
+    gamma: float | None = option(None, help="Bound on ||d_hat - d|| established elsewhere (replaces gamma(2T)).")
 
     def __post_init__(self) -> None:
         owner = "DisturbanceAssumptions"
@@ -70,6 +77,7 @@ class DisturbanceAssumptions:
         _nonneg(owner, "state_radius", self.state_radius, allow_none=True)
         _nonneg(owner, "theta", self.theta, allow_none=True)
         _nonneg(owner, "phi", self.phi, allow_none=True)
+        _nonneg(owner, "gamma", self.gamma, allow_none=True)
         if self.l_d > 0 and self.phi is None:
             raise InvalidInputError(f"{owner}: l_d > 0 needs phi (a bound on ||x_dot||) to bound ||d_dot||")
         if self.l_d > 0 and self.theta is None and self.state_radius is None:
@@ -103,6 +111,7 @@ class DisturbanceAssumptions:
             state_radius=s(self.state_radius),
             theta=s(self.theta),
             phi=s(self.phi),
+            gamma=s(self.gamma),
         )
 
 
@@ -130,18 +139,21 @@ def channel_mask(mask: Sequence[bool] | FloatArray | None, n: int, *, owner: str
 
 @dataclass(frozen=True)
 class BoundCoefficients:
-    """γ as a function of the lag ``L``: ``γ(L) = sqrt(A·L² + B·L + C)``.
+    """γ as a function of the lag ``L``: ``γ(L) = sqrt(A·L² + B·L + C) + offset`` (at least 0).
 
     Precomputed once per observer so the per-update bound costs a few float ops.
+    ``offset`` is 0 for the declared class; a given ``gamma`` sets it so that
+    ``γ(2T)`` is that value.
     """
 
     A: float
     B: float
     C: float
+    offset: float = 0.0
 
     def gamma(self, lag_s: float) -> float:
         """``γ`` for lag ``L = lag_s`` seconds."""
-        return math.sqrt(max(self.A * lag_s * lag_s + self.B * lag_s + self.C, 0.0))
+        return max(math.sqrt(max(self.A * lag_s * lag_s + self.B * lag_s + self.C, 0.0)) + self.offset, 0.0)
 
 
 def bound_coefficients(
@@ -161,7 +173,10 @@ def bound_coefficients(
     eta, theta = assumptions.eta, assumptions.theta_bound
     c = -np.expm1(-gains[active] * T) * theta  # (1 − e^{−a_j T})·θ per estimated channel
     k = int(active.sum())
-    return BoundCoefficients(A=k * eta * eta, B=2.0 * eta * float(c.sum()), C=float(c @ c))
+    coef = BoundCoefficients(A=k * eta * eta, B=2.0 * eta * float(c.sum()), C=float(c @ c))
+    if assumptions.gamma is None:
+        return coef
+    return dataclasses.replace(coef, offset=float(assumptions.gamma) - coef.gamma(2.0 * T))
 
 
 def _dimension(a: float | Sequence[float] | FloatArray, state_dim: int | None, mask: object) -> int:

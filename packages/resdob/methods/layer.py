@@ -122,6 +122,11 @@ class SafetyOptions:
     )
     dob_l_t: float = option(2.0, help="declared Lipschitz constant of d in time (units of d per s), for γ")
     dob_theta: float = option(5.0, help="declared bound on ‖d‖ over the estimated rows, for γ")
+    dob_gamma: float | None = option(
+        None,
+        help="the γ the filter subtracts once the observer has converged, instead of γ(T) from dob_theta and "
+        "dob_l_t; e.g. the held-input class's γ that `resdob verify dob-bound` reports per robot (None: γ(T))",
+    )
     gamma_cap: float = option(0.5, help="γ used while the observer has not converged (first period of an episode)")
     solver: Literal["auto", "osqp", "exact"] = option("auto", help="safety-filter QP solver")
     circulation: bool = option(
@@ -147,6 +152,8 @@ class SafetyOptions:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"SafetyOptions: {name} must be finite and ≥ 0, got {v}")
+        if self.dob_gamma is not None and not (math.isfinite(self.dob_gamma) and self.dob_gamma >= 0):
+            raise InvalidInputError(f"SafetyOptions: dob_gamma must be finite and ≥ 0, got {self.dob_gamma}")
 
 
 def stored_safety_options(safety: dict[str, Any]) -> dict[str, Any]:
@@ -223,7 +230,7 @@ def build_safety_layer(
             a=s.dob_a,
             T=s.dob_period_steps * period_s,
             residual=res,
-            assumptions=DisturbanceAssumptions(l_t=s.dob_l_t, theta=s.dob_theta),
+            assumptions=DisturbanceAssumptions(l_t=s.dob_l_t, theta=s.dob_theta, gamma=s.dob_gamma),
             mask=[i in s.dob_channels for i in range(n)],
         )
     flt = CBFFilter(

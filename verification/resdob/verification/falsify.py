@@ -62,6 +62,7 @@ class LoopSettings:
     dob_channels: tuple[int, ...] = option(_SAFETY.dob_channels, help="state rows the observer estimates")
     dob_l_t: float = option(_SAFETY.dob_l_t, help="declared Lipschitz constant of d in time (for γ)")
     dob_theta: float = option(_SAFETY.dob_theta, help="declared bound on ‖d‖ (for γ)")
+    dob_gamma: float | None = option(_SAFETY.dob_gamma, help="γ the filter subtracts; None: γ(T) from θ and l_t")
     gamma_cap: float = option(_SAFETY.gamma_cap, help="γ used before the observer has converged")
     exit_tol: float = option(1e-3, help="an exit is a barrier value below −exit_tol (m)")
 
@@ -70,6 +71,8 @@ class LoopSettings:
             raise InvalidInputError("LoopSettings: alphas must be > 0")
         if self.dob_a <= 0 or self.dob_l_t < 0 or self.dob_theta < 0 or self.gamma_cap < 0 or self.exit_tol < 0:
             raise InvalidInputError("LoopSettings: invalid observer constants")
+        if self.dob_gamma is not None and not (math.isfinite(self.dob_gamma) and self.dob_gamma >= 0):
+            raise InvalidInputError("LoopSettings: dob_gamma must be finite and ≥ 0")
 
 
 @dataclass(frozen=True)
@@ -206,7 +209,9 @@ def build_loop(case: FalsificationCase, settings: LoopSettings) -> tuple[Any, An
             model,
             a=settings.dob_a,
             T=case.dt_s,
-            assumptions=DisturbanceAssumptions(l_t=settings.dob_l_t, theta=settings.dob_theta),
+            assumptions=DisturbanceAssumptions(
+                l_t=settings.dob_l_t, theta=settings.dob_theta, gamma=settings.dob_gamma
+            ),
             mask=[i in settings.dob_channels for i in range(n)],
         )
     preset = "cbf" if case.mode == "nominal" else "dob-cbf"

@@ -69,7 +69,7 @@ class VerifySettings:
     seed: int = option(0, help="seed of the falsification search")
     sweep: bool = option(True, help="also sweep T and a in the DOB check")
     model_error: float = option(0.5, help="parameter error of the filter's model in the running system (paper: 50 %)")
-    dob_gamma: float | None = option(None, help="the γ the filter subtracts; None: γ(T) from θ and l_t")
+    dob_gamma: float | None = option(_SAFETY.dob_gamma, help="the γ the filter subtracts; None: γ(T) from θ and l_t")
     claim: Literal["system", "declared"] = option(
         "system",
         help="system: every claim must cover the running system (else not covered, exit 1); "
@@ -98,6 +98,7 @@ class VerifySettings:
             dob_channels=self.dob_channels,
             dob_l_t=self.dob_l_t,
             dob_theta=self.dob_theta,
+            dob_gamma=self.dob_gamma,
             gamma_cap=self.gamma_cap,
         )
 

@@ -79,6 +79,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         dob_channels=tuple(app.dob_channels),
         dob_l_t=app.dob_l_t,
         dob_theta=app.dob_theta,
+        dob_gamma=app.dob_gamma,
         gamma_cap=app.gamma_cap,
         examples=args.examples or VerifySettings().examples,
         seed=args.seed,
