@@ -15,6 +15,7 @@ from resdob.learning import (
     LagrangeConfig,
     LagrangeMultiplier,
     PIDState,
+    PPOLagConfig,
     adam_lagrange_step,
     pid_lagrange_step,
 )
@@ -118,6 +119,8 @@ def test_standardised_cost_advantage_weighs_by_lambda_alone():
         lagrangian_advantage(a_r, 1e-2 * a_c, 3.0, separate=True, standardise_cost=True), got, rtol=1e-5
     )
     assert not np.allclose(lagrangian_advantage(a_r, 1e-2 * a_c, 3.0, separate=True), got)
+    with pytest.raises(InvalidInputError, match="needs separate_advantages"):
+        PPOLagConfig(standardise_cost_advantage=True, separate_advantages=False)
     # a batch without cost: A_c is constant and contributes nothing
     np.testing.assert_allclose(
         lagrangian_advantage(a_r, np.zeros(3), 3.0, separate=True, standardise_cost=True), [-s / 4, 0.0, s / 4]

@@ -79,6 +79,8 @@ class PPOLagConfig:
         positive = ("clip", "policy_lr", "critic_lr", "target_kl", "max_grad_norm", "critic_init_gain", "value_coef")
         if any(not (math.isfinite(getattr(self, k)) and getattr(self, k) > 0) for k in positive):
             raise InvalidInputError(f"PPOLagConfig: {', '.join(positive)} must be finite and > 0")
+        if self.standardise_cost_advantage and not self.separate_advantages:
+            raise InvalidInputError("PPOLagConfig: standardise_cost_advantage needs separate_advantages")
         if self.update_epochs < 1 or self.minibatch_size < 1:
             raise InvalidInputError("PPOLagConfig: update_epochs and minibatch_size must be ≥ 1")
         if self.entropy_coef < 0 or not math.isfinite(self.init_log_std):

@@ -715,7 +715,8 @@ def falsifier_power(robot: str, s: VerifySettings) -> CheckRecord:
     """Exits among ``s.examples`` cases of the running system's class, robust term removed vs the full filter.
 
     No hand-made case and no shrinking: every case is a random member of the class
-    (paper wind at up to 5 Hz, 50 % model error, starting on ``ψ₁ = 0``), run to the end.
+    (the paper's wind at full strength, turning at a log-uniform rate up to 5 Hz; 50 % model
+    error; starting on ``ψ₁ = 0``), run to the end.
     Passes when the full filter never exits; the count with the robust term removed is
     the falsifier's power, reported (``details``) and in ``verify --json``.
     """

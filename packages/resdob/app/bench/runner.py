@@ -11,10 +11,11 @@ Local processes: a :class:`~concurrent.futures.ProcessPoolExecutor` (spawned
 workers) with at most ``workers`` cells in flight, so a worker that dies
 (``BrokenProcessPool``) is charged to exactly the cells that were running;
 the pool is then rebuilt. Workers exit when the scheduler's process dies
-(:func:`spawn_pool`), so a killed grid leaves no cell running unseen. Ray: one task per cell (``num_cpus=1``, Ray's own
-retries off so every failure is seen and recorded here); the task returns the
-cell folder's files, which the driver writes under ``--out`` — so a cluster
-without a shared filesystem works too.
+(:func:`spawn_pool`), so a killed grid leaves no cell running unseen. Ray:
+one task per cell (``num_cpus=1``, Ray's own retries off so every failure is
+seen and recorded here); the task returns the cell folder's files, which the
+driver writes under ``--out`` — so a cluster without a shared filesystem
+works too.
 """
 
 from __future__ import annotations
