@@ -43,9 +43,9 @@ class DeclaredClass:
     full_wind: bool = False
     """The wind at its full magnitude ``wind_max`` (the sims' wind never blows weaker), its
     rate log-uniform over the three decades below ``rate_max``. Exits need a wind that holds
-    its direction: measured on the Car's running class, the exits' mean rate was 0.36 rad/s
-    against 11.7 for the cases without one, so a uniform rate spends most cases where
-    nothing can happen (docs/VERIFICATION.md §3). Off: magnitude and rate uniform."""
+    its direction: on the Car's class at full strength with a uniform rate, the exits' mean
+    rate was 0.36 rad/s against 11.7 for the cases without one, so a uniform rate spends most
+    cases where nothing can happen (docs/VERIFICATION.md §3). Off: magnitude and rate uniform."""
 
     @classmethod
     def for_robot(cls, robot: str, settings: LoopSettings | None = None) -> DeclaredClass:
