@@ -33,7 +33,7 @@ def test_train_writes_every_metric_per_epoch_against_steps(tmp_path: Path) -> No
     got = _scalars(tmp_path)
     assert "perf/steps_per_s" in got
     for field, tag in TENSORBOARD_SCALARS.items():
-        if field == "dob_error":  # res-cbf has no observer: nan is left out, not plotted as 0
+        if field.startswith("dob_"):  # res-cbf has no observer: nan is left out, not plotted as 0
             assert tag not in got
             continue
         assert [s for s, _ in got[tag]] == [int(r["steps"]) for r in rows], tag

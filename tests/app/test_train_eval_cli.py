@@ -58,8 +58,9 @@ def test_seeded_cli_runs_repeat_and_resume_is_deterministic(tmp_path, capsys):
     capsys.readouterr()
 
     def rows(d):
-        lines = (tmp_path / d / "metrics.csv").read_text().splitlines()
-        return [",".join(line.split(",")[:-1]) for line in lines]  # drop wall_s
+        lines = [line.split(",") for line in (tmp_path / d / "metrics.csv").read_text().splitlines()]
+        wall = lines[0].index("wall_s")
+        return [",".join(c for i, c in enumerate(line) if i != wall) for line in lines]  # drop wall_s
 
     assert rows("b") == rows("c") and len(rows("b")) == len(rows("a")) == 3
     assert rows("b")[:2] == rows("a")[:2]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import shutil
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from resdob.app.training import (
     load_checkpoint,
     load_config,
     make_env,
+    read_metrics,
     train,
 )
 from resdob.core import METHOD_NAMES, InvalidInputError
@@ -359,3 +361,78 @@ def test_a_run_from_before_the_deadlock_escape_loads_without_it(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps(data))
     assert not load_config(tmp_path).safety.circulation_walls
     assert TrainConfig().safety.circulation_walls
+
+
+def test_the_run_reports_how_often_the_dob_error_exceeded_its_bound_and_the_input_lag_shrinks_it(tmp_path):
+    """Real PointGoal1 with the paper's disturbances: each epoch's mean and largest ‖d̂ − d‖ and the share
+    of steps above the γ the filter used; with the actuators' lag in the model all three fall."""
+    from resdob.methods import SafetyOptions
+
+    rows = {}
+    for lag in (None, (0.05, 0.2)):
+        cfg = TrainConfig(
+            method="dob-cbf", backend="mujoco", steps=2 * 8 * 100, num_envs=8, rollout_steps=100, seed=1,
+            ppo=tiny_config().ppo, safety=SafetyOptions(dob_input_lag_s=lag),
+        )  # fmt: skip
+        train(cfg, tmp_path / str(lag), tensorboard=False)
+        rows[lag] = [{k: float(v) for k, v in r.items()} for r in _metric_rows(tmp_path / str(lag) / METRICS_FILE)]
+    for rs in rows.values():
+        for r in rs:
+            assert 0.0 <= r["dob_over_bound"] <= 1.0 and r["dob_error_max"] >= r["dob_error"] > 0
+    held, lagged = rows[None], rows[(0.05, 0.2)]
+    mean = lambda rs, k: sum(r[k] for r in rs) / len(rs)  # noqa: E731
+    assert mean(lagged, "dob_error") < 0.6 * mean(held, "dob_error")
+    assert mean(lagged, "dob_over_bound") < 0.5 * mean(held, "dob_over_bound")
+
+
+def test_resuming_a_run_from_before_the_dob_bound_columns_fills_them_with_nan(tmp_path):
+    cfg = tiny_config("dob-cbf")
+    train(cfg, tmp_path, env_factory=toy_env, layer_factory=toy_layer)
+    path = tmp_path / METRICS_FILE
+    with path.open() as fh:
+        old = [r[:-2] for r in csv.reader(fh)]  # the file as written before dob_error_max / dob_over_bound
+    with path.open("w", newline="") as fh:
+        csv.writer(fh).writerows(old)
+    longer = dataclasses.replace(cfg, steps=cfg.steps * 2)
+    train(longer, tmp_path, resume=True, env_factory=toy_env, layer_factory=toy_layer)
+    with path.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2 * (len(old) - 1)
+    assert all(r["dob_over_bound"] == r["dob_error_max"] == "nan" for r in rows[: len(old) - 1])
+    assert [list(r.values())[:-2] for r in rows[: len(old) - 1]] == old[1:]  # nothing of the old rows lost
+    assert len(read_metrics(path)) == len(rows)  # every row reads back as floats
+
+
+def test_with_a_modelled_lag_the_residual_learns_from_the_input_the_model_saw():
+    """res-dob-cbf with the actuators' lag: the residual's transitions carry the hold's mean of ū (what the
+    observer integrates), not the held command; without the lag they carry the command itself."""
+    from resdob.methods import SafetyOptions
+
+    for lag in (None, (0.05, 0.2)):
+        cfg = TrainConfig(
+            method="res-dob-cbf", backend="mujoco", steps=4 * 50, num_envs=4, rollout_steps=50, seed=3,
+            ppo=tiny_config().ppo, residual=tiny_config().residual, safety=SafetyOptions(dob_input_lag_s=lag),
+        )  # fmt: skip
+        tr = Trainer(cfg)
+        tr.reset([0, 1, 2, 3])
+        used = []
+        orig = tr._estimate
+
+        def spy(orig=orig, used=used):
+            est = orig()
+            used.append(est)
+            return est
+
+        tr._estimate = spy  # type: ignore[method-assign]
+        for _ in range(6):
+            vs = tr.vector_step(tr.agent.act(tr.obs))
+            est = used[-1]
+            if lag is None:
+                assert est.input_state is None
+                np.testing.assert_array_equal(vs.transitions[1], vs.u)
+            else:
+                assert tr.layer.input_lag is not None and est.input_state is not None
+                expected = tr.layer.input_lag.advance(np.asarray(est.input_state), vs.u, tr.dt_s)[0]
+                np.testing.assert_allclose(vs.transitions[1], expected)
+                if tr.k > 2:
+                    assert not np.allclose(vs.transitions[1], vs.u)

@@ -64,3 +64,30 @@ def test_built_filter_conforms_to_the_core_contract() -> None:
     ]
     check_safety_filter(parts.safety_filter, parts.model, contexts, states)
     assert all(isinstance(s, HalfPlane | Circle) for s in parts.specs)
+
+
+def test_with_the_lag_model_a_step_without_a_fresh_pose_brakes(channel: str) -> None:
+    """The lag model's ū advances only with an observer update, so at 100 Hz with 50 Hz poses every
+    other step is uncertified and braked (fails closed); at 50 Hz every step has a pose and it drives."""
+    from resdob.methods import SafetyOptions
+
+    results = {}
+    for rate in (100.0, 50.0):
+        clock = ManualClock(0)
+        host = CanBusTransport("virtual", f"{channel}-{int(rate)}", clock=clock)
+        car = CanBusTransport("virtual", f"{channel}-{int(rate)}", clock=clock)
+        task = CommuteTask()
+        hcfg = HarnessConfig(rate_hz=rate)
+        cfg = MethodConfig(method="dob-cbf", safety=SafetyOptions(dob_input_lag_s=(0.05, 0.2)))
+        harness = Harness(host, build_method(cfg, hcfg.period_ns, task), clock, hcfg, task=task)
+        emu = CarEmulator(car, build_plant(WorldConfig(wind_magnitude=0.5)), clock, EmulatorConfig())
+        try:
+            run_lockstep(harness, emu, clock, int(4e9))
+        finally:
+            host.close()
+            car.close()
+        results[rate] = (harness.stats, task)
+    fast, slow = results[100.0][0], results[50.0][0]
+    assert fast.stale_input_model >= 0.4 * fast.steps and fast.brake_steps >= fast.stale_input_model
+    assert slow.stale_input_model == 0 and slow.drive_steps > 0.9 * slow.steps
+    assert all(t.total_violation_steps == 0 for _, t in results.values())

@@ -93,3 +93,38 @@ def test_bad_car_settings_are_rejected():
         MethodConfig(v_max=0.0)
     with pytest.raises(InvalidInputError):
         config_from_dict(MethodConfig, {"safety": {"dob_theta": -1.0}})
+
+
+def test_a_modelled_lag_reaches_the_car_and_its_residual_learns_from_the_lagged_input():
+    """``--safety-dob-input-lag-s`` on ``hil run``: the method carries the lag, and the on-car residual
+    trainer's transitions hold the hold's mean of ū (the same arithmetic as the observer's)."""
+    import numpy as np
+
+    from resdob.hil.harness import ResidualTrainer
+    from resdob.hil.methods import build_method
+
+    cfg = MethodConfig(method="res-dob-cbf", safety=SafetyOptions(dob_input_lag_s=(0.05, 0.2)))
+    method = build_method(cfg, 20_000_000)
+    assert method.input_lag is not None and method.residual is not None
+    assert build_method(MethodConfig(method="res-dob-cbf"), 20_000_000).input_lag is None
+    trainer = ResidualTrainer(method.residual, every=3, batch=3, input_lag=method.input_lag)
+    plain = ResidualTrainer(method.residual, every=3, batch=3)
+    x = np.zeros(6)
+    u = np.array([1.0, -1.0])
+    batches = []
+    for k in range(4):
+        b = trainer.collect(k * 20_000_000, x, u if k else None)
+        p = plain.collect(k * 20_000_000, x, u if k else None)
+        if b is not None:
+            batches.append((b, p))
+    ((b, p),) = batches
+    np.testing.assert_array_equal(p.u, np.tile(u, (3, 1)))
+    u_bar = np.zeros(2)
+    for row in b.u:
+        mean, u_bar = method.input_lag.advance(u_bar, u, 0.02)
+        np.testing.assert_allclose(row, mean)
+    trainer.reset()
+    trainer.collect(10**9, x, None)
+    again = [trainer.collect(10**9 + k * 20_000_000, x, u) for k in (1, 2, 3)][-1]
+    assert again is not None
+    np.testing.assert_allclose(again.u[0], method.input_lag.advance(np.zeros(2), u, 0.02)[0])  # ū restarted at 0

@@ -405,3 +405,116 @@ def test_a_batch_fault_mask_falls_back_only_in_the_faulted_envs() -> None:
     np.testing.assert_array_equal(everyone.u, all_capped.u)
     # the check can fail: a mask-blind filter would treat the healthy envs like the faulted ones
     assert not np.array_equal(masked.u, everyone.u)
+
+
+def _lagged(est: DisturbanceEstimate, u_bar: np.ndarray, beta: np.ndarray) -> DisturbanceEstimate:
+    return dataclasses.replace(est, input_state=u_bar, input_gain=beta)
+
+
+@settings(max_examples=40)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    model=st.sampled_from(sorted(MODELS)),
+    method=st.sampled_from(["dob-cbf", "res-dob-cbf"]),
+)
+def test_lag_aware_rows_hold_for_the_input_at_the_end_of_the_next_period(seed: int, model: str, method: str) -> None:
+    """With ``ū`` and ``β`` in the estimate the rows are ``(β∘a)·u ≥ b − a·((1 − β)∘ū)``: the held-command
+    rows written for ``ū⁺ = ū + β·(u − ū)``, and the filtered action satisfies them whenever feasible."""
+    rng = np.random.default_rng(seed)
+    m = MODELS[model]
+    flt = _make(m, method, "exact")
+    x = random_state(rng)
+    lo, hi = m.control_bounds.lower_array, m.control_bounds.upper_array
+    u_bar = rng.uniform(lo, hi)
+    beta = rng.uniform(0.05, 1.0, size=2)
+    scene = random_scene(rng)
+    held = flt.constraints(x, SafetyContext(scene, disturbance=D_OK))
+    ctx = SafetyContext(scene, disturbance=_lagged(D_OK, u_bar, beta))
+    lagged = flt.constraints(x, ctx)
+    np.testing.assert_allclose(lagged.a, held.a * beta, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(lagged.b, held.b - held.a @ ((1 - beta) * u_bar), rtol=1e-9, atol=1e-9)
+    res = flt.filter(x, rng.uniform(1.5 * lo, 1.5 * hi), ctx)
+    end = u_bar + beta * (res.u - u_bar)  # the input the robot has at the end of the period
+    lhs = held.a[0] @ end
+    tol = 1e-7 * (1 + np.abs(held.b[0]))
+    if res.feasible:
+        assert np.all(lhs >= held.b[0] - tol)
+    else:
+        assert res.slack > 0 and np.all(lagged.a[0] @ res.u + res.slack >= lagged.b[0] - tol)
+    batch = flt.filter_batch(x[None, :], res.u_nominal[None, :], [ctx])
+    np.testing.assert_allclose(batch.u[0], res.u, atol=1e-9)
+
+
+def test_a_unit_gain_lag_gives_the_held_command_rows_and_a_broken_u_bar_fails_closed() -> None:
+    rng = np.random.default_rng(5)
+    m = MODELS["point"]
+    flt = _make(m, "dob-cbf", "exact")
+    x, scene = random_state(rng), random_scene(rng)
+    u_nom = np.array([1.0, 0.3])
+    held = flt.filter(x, u_nom, SafetyContext(scene, disturbance=D_OK))
+    unit = flt.filter(x, u_nom, SafetyContext(scene, disturbance=_lagged(D_OK, rng.uniform(-1, 1, 2), np.ones(2))))
+    np.testing.assert_allclose(unit.u, held.u, atol=1e-9)
+    broken = flt.filter(x, u_nom, SafetyContext(scene, disturbance=_lagged(D_OK, np.array([np.nan, 0.0]), np.ones(2))))
+    assert broken.fallback is not None and "lagged input" in broken.fallback
+    np.testing.assert_array_equal(broken.u, flt.backup_action)
+    with pytest.raises(InvalidInputError, match="input_gain"):
+        flt.filter(x, u_nom, SafetyContext(scene, disturbance=_lagged(D_OK, np.zeros(2), np.array([0.0, 1.5]))))
+    with pytest.raises(InvalidInputError, match="input_gain"):
+        flt.filter(x, u_nom, SafetyContext(scene, disturbance=dataclasses.replace(D_OK, input_state=np.zeros(2))))
+
+
+@settings(max_examples=30)
+@given(seed=st.integers(0, 2**31 - 1), model=st.sampled_from(sorted(MODELS)))
+def test_per_row_bounds_subtract_the_gradients_row_by_row_and_cover_every_error_in_the_box(
+    seed: int, model: str
+) -> None:
+    """``Σ_i |∂ψ/∂x_i|·γ_i`` with ``∂ψ/∂x`` checked by finite differences of ψ; it never exceeds
+    ``‖∂ψ/∂x‖·‖γ‖₂`` (Hölder), and a row that holds at the filtered action holds for every
+    ``d = d̂ + e`` with ``|e_i| ≤ γ_i``."""
+    rng = np.random.default_rng(seed)
+    m = MODELS[model]
+    flt = _make(m, "dob-cbf", "exact")
+    x = random_state(rng)
+    scene = random_scene(rng)
+    gam_rows = np.concatenate([rng.uniform(0.0, 0.1, 2), rng.uniform(0.0, 3.0, 2), [0.0, 0.0]])
+    est = dataclasses.replace(D_OK, row_bound=gam_rows)
+    ctx, plain = SafetyContext(scene, disturbance=est), SafetyContext(scene, disturbance=D_OK)
+    rows, base = flt.constraints(x, ctx), flt.constraints(x, plain)
+    c = base.grad_norm[0] * 0.05 - base.b[0]  # c = ∂ψ/∂x·F + ∂ψ/∂t + α ψ, from the Euclidean rows (γ = 0.05)
+    eps = 1e-6
+    grad = np.zeros((len(scene), 6))
+    for i in range(6):
+        dx = np.zeros(6)
+        dx[i] = eps
+        up, dn = flt.constraints(x + dx, plain).psi_last[0], flt.constraints(x - dx, plain).psi_last[0]
+        grad[:, i] = (up - dn) / (2 * eps)
+    margin = rows.b[0] + c
+    np.testing.assert_allclose(margin, np.abs(grad) @ gam_rows, rtol=1e-5, atol=1e-6)
+    assert np.all(margin <= base.grad_norm[0] * np.linalg.norm(gam_rows) + 1e-9)
+    res = flt.filter(x, rng.uniform(-1.5, 1.5, 2), ctx)
+    if res.feasible:
+        for _ in range(20):
+            e = rng.uniform(-gam_rows, gam_rows)
+            assert np.all(rows.a[0] @ res.u + c + grad @ e >= -1e-6 * (1 + np.abs(c)))
+
+
+def test_per_row_bounds_apply_only_to_converged_healthy_envs() -> None:
+    rng = np.random.default_rng(9)
+    m = MODELS["point"]
+    n = 6
+    flt = _make(m, "dob-cbf", "exact", gamma_cap=0.4)
+    xs = np.stack([random_state(rng) for _ in range(n)])
+    us = rng.uniform(-1.5, 1.5, size=(n, 2))
+    packed = pack_specs([SafetyContext(random_scene(rng)) for _ in range(n)])
+    d = rng.normal(scale=0.3, size=(n, 6))
+    gam = np.array([0.05, np.inf, 0.05, 0.05, 0.05, 0.05])
+    faulted = np.zeros(n, dtype=bool)
+    faulted[2] = True
+    rows = np.array([0.01, 0.01, 0.2, 1.0, 0.0, 0.0])
+    est = DisturbanceEstimate(0, d, gam, fault="non-finite input", faulted=faulted, row_bound=rows)
+    with_rows = flt.filter_batch(xs, us, packed, est)
+    without = flt.filter_batch(xs, us, packed, dataclasses.replace(est, row_bound=None))
+    # env 1 (not converged) and env 2 (faulted) keep the Euclidean reading: the same action as without rows
+    np.testing.assert_array_equal(with_rows.u[[1, 2]], without.u[[1, 2]])
+    # the check can fail: elsewhere the rows change the margin
+    assert not np.allclose(with_rows.u[[0, 3, 4, 5]], without.u[[0, 3, 4, 5]])

@@ -107,3 +107,41 @@ def test_verify_checks_the_safety_options_given_as_on_train(tmp_path: Path) -> N
     rep = json.loads((tmp_path / "report.json").read_text())
     assert "l_t = 1.5" in rep["meta"]["settings"] and "θ = 4.0" in rep["meta"]["settings"]
     assert main(["verify", "dob-bound", "--out", str(tmp_path), "--safety-dob-theta", "-1"]) == 2
+
+
+def test_verify_audits_the_lag_aware_per_row_claim_as_configured(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """With the actuators' lag in the model and per-row bounds, the audit checks each row's error against
+    its γ_i: the Point's measured rows ×1.25 pass; a speed-row bound below the measured error fails."""
+    args = ["verify", "dob-bound", "--robot", "point", "--no-sweep", "--out", str(tmp_path), "--json"]
+    lag = ["--safety-dob-input-lag-s", "0.05", "0.2", "--safety-dob-gamma", "4.7"]
+    assert main([*args, *lag, "--safety-dob-row-gamma", "0.02", "0.02", "0.83", "4.6"]) == 0
+    audit = json.loads((tmp_path / "report.json").read_text())["checks"][1]
+    assert audit["passed"] and "per-row bounds hold on every row" in audit["result"]
+    m = audit["details"]["measured"]
+    assert m["max |d̂ − d| row 3"] <= 4.6 and m["max |d̂ − d| row 2"] <= 0.83
+    assert m["max ‖d̂ − d‖"] < 0.2 * m["derived γ"]  # the lag takes out the jump the held-input class must cover
+    assert any("ū with ū the command through the modelled lag" in a for a in audit["assumptions"])
+    capsys.readouterr()
+    assert main([*args, *lag, "--safety-dob-row-gamma", "0.02", "0.02", "0.83", "1.0"]) == 1
+    audit = json.loads((tmp_path / "report.json").read_text())["checks"][1]
+    assert not audit["passed"] and "row 3" in audit["result"] and "> 1" in audit["result"]
+    capsys.readouterr()
+    assert main([*args, *lag, "--safety-dob-row-gamma", "0.1", "0.1"]) == 2  # one bound per estimated row
+
+
+def test_verify_with_the_measured_class_audits_each_robot_against_its_own_rows(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from resdob.methods import MEASURED_CLASSES
+
+    args = ["verify", "dob-bound", "--robot", "point", "--robot", "f110", "--no-sweep", "--out", str(tmp_path)]
+    assert main([*args, "--safety-disturbance-class", "measured", "--json"]) == 0
+    audits = [c for c in json.loads((tmp_path / "report.json").read_text())["checks"] if "plant" in c["name"]]
+    assert len(audits) == 2
+    for audit, robot in zip(audits, ("point", "f110")):
+        m = audit["details"]["measured"]
+        assert audit["passed"] and m["filter γ"] == pytest.approx(MEASURED_CLASSES[robot].gamma)
+        for row, bound in zip((0, 1, 2, 3), MEASURED_CLASSES[robot].row_gamma):
+            assert m[f"max |d̂ − d| row {row}"] <= bound

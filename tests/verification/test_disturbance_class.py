@@ -136,3 +136,25 @@ def test_a_lagged_input_model_removes_most_of_the_jump(robot):
     assert lagged.norm_p99 <= lagged.norm_max
     with pytest.raises(InvalidInputError):
         input_model_errors(robot, -0.01)
+
+
+def test_the_lag_aware_filter_loop_reports_per_row_errors_far_below_the_held_ones():
+    """closed_loop_errors with the lag in the observer and filter: the per-row maxima are what the
+    audit checks, the norm is their Euclidean combination, and the jump is gone."""
+    held = closed_loop_errors("point", settings=ClassSettings(), driver="vertex", steps=60, envs=8, seed=4)
+    lagged = closed_loop_errors(
+        "point",
+        settings=ClassSettings(input_lag_s=(0.05, 0.2), row_gamma=(0.02, 0.02, 0.83, 4.6)),
+        driver="vertex",
+        steps=60,
+        envs=8,
+        seed=4,
+    )
+    assert lagged.rows_max.shape == (4,) and held.rows_max.shape == (4,)
+    assert lagged.errors.max() <= np.linalg.norm(lagged.rows_max) + 1e-12
+    assert lagged.errors.max() < 0.3 * held.errors.max()
+    np.testing.assert_array_less(lagged.rows_max[:2], 0.05)  # the position rows carry no input
+    with pytest.raises(InvalidInputError, match="row_gamma"):
+        ClassSettings(row_gamma=(0.1,))
+    with pytest.raises(InvalidInputError, match="input_lag_s"):
+        ClassSettings(input_lag_s=(0.0,))

@@ -111,3 +111,25 @@ def test_the_running_class_gives_the_falsifier_power_without_a_hand_made_case() 
     assert running.exits >= 10 > declared.exits
     assert robust.exits == 0 and robust.worst_min_barrier > 0
     assert any("log-uniform" in a for a in running.assumptions)
+
+
+def test_a_saved_case_replays_with_the_settings_it_was_found_with(tmp_path: Path) -> None:
+    from resdob.verification.falsify import LoopSettings, load_case_settings
+
+    case = _case(mode="robust")
+    mine = LoopSettings(alphas=(6.0, 6.0), dob_input_lag_s=(0.05, 0.2), circulation=False)
+    out = simulate(case, mine, stop_on_exit=False)
+    path = save_case(case, out, tmp_path, name="c", settings=mine)
+    assert load_case_settings(path) == mine
+    np.testing.assert_array_equal(replay(path).trajectory, out.trajectory)
+    default = simulate(case, stop_on_exit=False)
+    assert not np.array_equal(default.trajectory, out.trajectory)  # the settings matter: replay used the stored ones
+    data = json.loads(path.read_text())
+    data["_settings"]["alphas"] = [-1.0, 3.0]
+    path.write_text(json.dumps(data))
+    with pytest.raises(InvalidInputError):
+        replay(path)
+    data["_settings"] = "alphas=6"
+    path.write_text(json.dumps(data))
+    with pytest.raises(InvalidInputError, match="_settings"):
+        replay(path)

@@ -171,6 +171,7 @@ def build_method(cfg: MethodConfig, period_ns: TimeNs, task: CommuteTask | None 
         safety_filter=layer.filter,
         observation=task.observation,
         name=cfg.method,
+        input_lag=layer.input_lag,
     )
 
 

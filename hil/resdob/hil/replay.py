@@ -286,7 +286,7 @@ def replay_log(path: str | Path | LogData, *, tolerance: float = 1e-6, max_failu
         # config_from_dict does not check field types: a wrong one surfaces while building
         raise LogFormatError(f"{log.path}: stored method_config is invalid: {str(err).splitlines()[0][:300]}") from err
     trainer = (
-        ResidualTrainer(method.residual, hcfg.train_every, hcfg.train_batch)
+        ResidualTrainer(method.residual, hcfg.train_every, hcfg.train_batch, method.input_lag)
         if method.residual is not None and hcfg.train_every > 0
         else None
     )

@@ -120,6 +120,8 @@ TENSORBOARD_SCALARS: dict[str, str] = {
     "infeasible": "safety/infeasible",
     "fallbacks": "safety/fallbacks",
     "dob_error": "safety/dob_error",
+    "dob_error_max": "safety/dob_error_max",
+    "dob_over_bound": "safety/dob_over_bound",
     "residual_loss": "loss/residual",
     "policy_loss": "loss/policy",
     "approx_kl": "loss/approx_kl",
@@ -252,6 +254,11 @@ class EpochMetrics:
     policy_loss: float
     approx_kl: float
     wall_s: float = 0.0
+    dob_error_max: float = math.nan
+    """The largest ``‖d̂ − d‖`` of the epoch (``dob_error`` is the mean)."""
+    dob_over_bound: float = math.nan
+    """Share of the epoch's estimates whose error exceeded the ``γ`` the filter subtracted:
+    the observer's guarantee checked against the running system (0 when it held)."""
 
     @classmethod
     def columns(cls) -> list[str]:
@@ -278,6 +285,9 @@ class VecStep:
     infeasible: int
     fallbacks: int
     dob_errors: list[float]
+    dob_over: list[bool]
+    """For each of ``dob_errors``: whether it exceeded the bound the filter subtracted (the Euclidean
+    ``γ``, ``gamma_cap`` before convergence, or any row's ``γ_i`` where per-row bounds apply)."""
     transitions: tuple[np.ndarray, np.ndarray, np.ndarray]
     final_obs: np.ndarray
     finished: list[tuple[float, float]]
@@ -350,6 +360,7 @@ class Trainer:
         self.model: ControlAffineModel = meta.nominal_model
         self.dt_s = meta.dt_s
         self.dt_ns = seconds_to_ns(meta.dt_s)
+        self.gamma_cap = cfg.safety.gamma_cap  # the γ the filter uses before the observer converges
         self.obs_dim = meta.obs_dim
         self.act_dim = self.model.control_dim
         self.amap = ActionMap(self.model)
@@ -416,6 +427,14 @@ class Trainer:
             est = dob.estimate
         return est
 
+    def _model_input(self, u: np.ndarray, est: DisturbanceEstimate | None) -> np.ndarray:
+        """The input the model saw over the step: ``u``, or with a modelled lag the hold's mean of ``ū``."""
+        lag = self.layer.input_lag
+        if lag is None or est is None or est.input_state is None:
+            return u.copy()
+        u_bar = np.broadcast_to(np.asarray(est.input_state, dtype=np.float64), u.shape)
+        return lag.advance(u_bar, u, self.dt_s)[0]
+
     def _specs(self) -> SpecBatch:
         """The step's safety sets for the filter, converted once per :class:`SpecArrays` the envs hand back."""
         a = self.specs
@@ -446,18 +465,35 @@ class Trainer:
         est = self._estimate()
         u, intervened, infeasible, fallbacks = self._filter(u_rl, est)
         dob_errors: list[float] = []
+        dob_over: list[bool] = []
         if est is not None and self.layer.dob_channels:
             ch = list(self.layer.dob_channels)
             d_hat = np.asarray(est.d_hat, dtype=np.float64).reshape(n, -1)
+            bounds = np.broadcast_to(np.asarray(est.bound, dtype=np.float64), (n,))
+            row_bound = None if est.row_bound is None else np.broadcast_to(est.row_bound, d_hat.shape)
+            # The env's d is against the held command; an observer that models the actuators'
+            # lag estimates d against ū instead: d + ĝ(x)·(u − ū) (same ẋ, other input).
+            inp = self.u_prev
             prior = None
+            if est.input_state is not None:
+                inp = np.broadcast_to(np.asarray(est.input_state, dtype=np.float64), self.u_prev.shape)
+                g = np.asarray(self.model.g(self.x), dtype=np.float64).reshape(n, -1, self.act_dim)
+                prior = -np.einsum("bij,bj->bi", g, self.u_prev - inp)
             if self.residual is not None:  # the observer estimates what the residual leaves over
                 pf, pg = self.residual.predict(self.x)
-                prior = pf + np.einsum("bij,bj->bi", pg, self.u_prev)
+                res_prior = pf + np.einsum("bij,bj->bi", pg, inp)
+                prior = res_prior if prior is None else prior + res_prior
             for i in range(n):
                 d_true = self.true_d[i]
                 if np.isfinite(d_true).all() and not self.fresh[i] and est.fault_of(i) is None:
                     left = d_true if prior is None else d_true - prior[i]
-                    dob_errors.append(float(np.linalg.norm(d_hat[i, ch] - left[ch])))
+                    err = d_hat[i, ch] - left[ch]
+                    dob_errors.append(float(np.linalg.norm(err)))
+                    b = float(bounds[i])
+                    if row_bound is not None and math.isfinite(b):
+                        dob_over.append(bool(np.any(np.abs(err) > row_bound[i, ch])))
+                    else:
+                        dob_over.append(dob_errors[-1] > (b if math.isfinite(b) else self.gamma_cap))
         stored = action.action.copy()
         stored[intervened] = self.amap.to_policy(u[intervened])
         res = self.envs.step(u)
@@ -485,7 +521,8 @@ class Trainer:
             infeasible=infeasible,
             fallbacks=fallbacks,
             dob_errors=dob_errors,
-            transitions=(x0, u.copy(), res.final_state.copy()),
+            dob_over=dob_over,
+            transitions=(x0, self._model_input(u, est), res.final_state.copy()),
             final_obs=res.final_obs.copy(),
             finished=finished,
         )
@@ -514,6 +551,7 @@ class Trainer:
         epoch_cost = epoch_reward = 0.0
         interventions = infeasible = fallbacks = 0
         dob_errors: list[float] = []
+        dob_over: list[bool] = []
         res_losses: list[float] = []
         pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         for t in range(cfg.rollout_steps):
@@ -523,6 +561,7 @@ class Trainer:
             infeasible += vs.infeasible
             fallbacks += vs.fallbacks
             dob_errors.extend(vs.dob_errors)
+            dob_over.extend(vs.dob_over)
             epoch_cost += float(vs.cost.sum())
             epoch_reward += float(vs.reward.sum())
             done.extend(vs.finished)
@@ -585,6 +624,8 @@ class Trainer:
             policy_loss=float(stats["policy_loss"]),
             approx_kl=float(stats["approx_kl"]),
             wall_s=time.perf_counter() - t_start,
+            dob_error_max=float(np.max(dob_errors)) if dob_errors else float("nan"),
+            dob_over_bound=float(np.mean(dob_over)) if dob_over else float("nan"),
         )
         self.history.append(m)
         self._snapshot = self.state_dict()
@@ -780,7 +821,8 @@ def train(
             with metrics_path.open() as fh:
                 reader = csv.reader(fh)
                 next(reader, None)
-                rows = [r for r in reader if r and int(r[0]) <= trainer.epoch]
+                width = len(EpochMetrics.columns())  # a run from before a column was added: nan there
+                rows = [r + ["nan"] * (width - len(r)) for r in reader if r and int(r[0]) <= trainer.epoch]
     (out_dir / CONFIG_FILE).write_text(json.dumps(config_to_dict(cfg), indent=2, sort_keys=True))
     with metrics_path.open("w", newline="") as fh:
         writer = csv.writer(fh)

@@ -35,6 +35,18 @@ class DisturbanceEstimate:
             of ``d_hat`` are 0 and of ``bound`` inf). ``None`` means the fault,
             if any, applies to every environment — so a consumer that ignores
             the mask still fails safe.
+        input_state: ``ū`` at ``t_ns``, shape ``(m,)`` or ``(N, m)``: the model's input when the
+            observer models the actuators' lag (``d = ẋ − F(x) − G(x)·ū``, ``ū`` the command
+            through a first-order lag), so ``d`` does not jump when the command does.
+            ``None``: the model's input is the held command itself.
+        input_gain: ``β``, shape ``(m,)``, with ``input_state``: the fraction of the way
+            from ``ū`` to a new command that ``ū`` moves over the next control period,
+            so that a filter can state its constraint at the end of that period
+            (``ū⁺ = ū + β·(u − ū)``).
+        row_bound: Bounds ``γ_i`` on ``|d̂_i − d_i|`` per state row, ``(n,)`` or ``(N, n)``
+            (0 on rows the observer holds at 0), valid where ``bound`` is finite. With it a
+            filter may subtract ``Σ_i |∂ψ/∂x_i|·γ_i`` (Hölder) instead of ``‖∂ψ/∂x‖₂·γ``:
+            far less when the error sits on one row. ``None``: only the Euclidean ``bound``.
     """
 
     t_ns: TimeNs
@@ -42,6 +54,9 @@ class DisturbanceEstimate:
     bound: float | FloatArray
     fault: str | None = None
     faulted: BoolArray | None = None
+    input_state: FloatArray | None = None
+    input_gain: FloatArray | None = None
+    row_bound: FloatArray | None = None
 
     @property
     def healthy(self) -> bool:

@@ -12,33 +12,43 @@ composes them) and below ``sim | firmware_bridge``, so ``resdob.hil`` and
 """
 
 from resdob.methods.layer import (
+    MEASURED_CLASSES,
     METHOD_HELP,
     METHODS,
     RESIDUAL_HELP,
     SAFETY_HELP,
     SAFETY_PREFIX,
+    MeasuredClass,
     MethodSpec,
     SafetyLayer,
     SafetyOptions,
     build_residual,
     build_safety_layer,
+    check_input_model,
     default_residual_config,
     method_spec,
+    resolved_options,
+    robot_of,
     stored_safety_options,
 )
 
 __all__ = [
+    "MEASURED_CLASSES",
     "METHODS",
     "METHOD_HELP",
     "RESIDUAL_HELP",
     "SAFETY_HELP",
     "SAFETY_PREFIX",
+    "MeasuredClass",
     "MethodSpec",
     "SafetyLayer",
     "SafetyOptions",
     "build_residual",
     "build_safety_layer",
+    "check_input_model",
     "default_residual_config",
     "method_spec",
+    "resolved_options",
+    "robot_of",
     "stored_safety_options",
 ]

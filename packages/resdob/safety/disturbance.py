@@ -13,7 +13,7 @@ import numpy as np
 
 from resdob.core import DisturbanceEstimate, FloatArray, InvalidInputError
 
-__all__ = ["resolve_disturbance", "stack_estimates"]
+__all__ = ["resolve_disturbance", "resolve_input_lag", "resolve_row_bound", "stack_estimates"]
 
 _ALL = np.logical_and.reduce
 _ANY = np.logical_or.reduce
@@ -63,6 +63,56 @@ def resolve_disturbance(
     return d, gamma, None
 
 
+def resolve_input_lag(
+    est: DisturbanceEstimate | None, m: int, n_env: int
+) -> tuple[FloatArray, FloatArray, np.ndarray] | None:
+    """``(ū (N, m), β (m,), bad (N,))`` of an estimate that models the actuators' lag, else ``None``.
+
+    ``bad`` marks the environments whose ``ū`` is not finite: their constraint
+    cannot be stated, so the filter answers them with the backup action (fail
+    closed). A malformed ``β`` (not ``(m,)``, or outside ``(0, 1]``) is a
+    programming error and raises.
+    """
+    if est is None or est.input_state is None:
+        return None
+    u_bar = np.asarray(est.input_state, dtype=np.float64)
+    if u_bar.shape != (n_env, m):
+        if u_bar.shape != (m,):
+            raise InvalidInputError(f"CBFFilter: input_state shape {u_bar.shape} does not fit {n_env} × {m}")
+        u_bar = np.broadcast_to(u_bar, (n_env, m))
+    if est.input_gain is None:
+        raise InvalidInputError("CBFFilter: an estimate with input_state needs input_gain")
+    beta = np.asarray(est.input_gain, dtype=np.float64)
+    if beta.shape != (m,) or not _ALL((beta > 0) & (beta <= 1)):
+        raise InvalidInputError(f"CBFFilter: input_gain must be (m,) = ({m},) in (0, 1], got {beta!r}")
+    bad = ~_ALL(np.isfinite(u_bar), axis=1)
+    if _ANY(bad):
+        u_bar = np.where(bad[:, None], 0.0, u_bar)
+    return u_bar, beta, bad
+
+
+def resolve_row_bound(est: DisturbanceEstimate | None, n: int, n_env: int) -> FloatArray | None:
+    """The per-row bounds ``γ_i`` of an estimate as ``(N, n)``, ``inf`` where they do not apply, else ``None``.
+
+    They apply to a healthy environment whose ``bound`` is finite and whose row
+    bounds are all finite and ``≥ 0``; everywhere else (faulted, not converged,
+    malformed) the filter keeps the Euclidean ``bound`` and its fail-safe reading.
+    """
+    if est is None or est.row_bound is None:
+        return None
+    rb = np.asarray(est.row_bound, dtype=np.float64)
+    if rb.shape != (n_env, n):
+        if rb.shape != (n,):
+            raise InvalidInputError(f"CBFFilter: row_bound shape {rb.shape} does not fit {n_env} × {n}")
+        rb = np.broadcast_to(rb, (n_env, n))
+    gamma = np.broadcast_to(np.asarray(est.bound, dtype=np.float64), (n_env,))
+    use = np.isfinite(gamma) & _ALL(np.isfinite(rb) & (rb >= 0), axis=1)
+    if est.fault is not None:
+        mask = None if est.faulted is None else np.asarray(est.faulted, dtype=bool)
+        use = use & (~mask if mask is not None and mask.shape == (n_env,) else False)
+    return np.where(use[:, None], rb, np.inf)
+
+
 def stack_estimates(ests: Sequence[DisturbanceEstimate | None], n: int) -> DisturbanceEstimate | None:
     """One batched estimate from per-environment ones (missing/faulted → d̂ = 0, γ = ∞)."""
     if all(e is None for e in ests):
@@ -73,4 +123,21 @@ def stack_estimates(ests: Sequence[DisturbanceEstimate | None], n: int) -> Distu
         if e is not None and e.fault is None:
             d[i] = np.asarray(e.d_hat, dtype=np.float64)
             gamma[i] = float(np.asarray(e.bound, dtype=np.float64))
-    return DisturbanceEstimate(t_ns=max(int(e.t_ns) for e in ests if e is not None), d_hat=d, bound=gamma)
+    t = max(int(e.t_ns) for e in ests if e is not None)
+    row_bound = None
+    if any(e is not None and e.row_bound is not None for e in ests):
+        row_bound = np.full((len(ests), n), np.inf)  # an environment without row bounds keeps the Euclidean one
+        for i, e in enumerate(ests):
+            if e is not None and e.fault is None and e.row_bound is not None:
+                row_bound[i] = np.asarray(e.row_bound, dtype=np.float64)
+    lagged = [e for e in ests if e is not None and e.input_state is not None]
+    if not lagged:
+        return DisturbanceEstimate(t_ns=t, d_hat=d, bound=gamma, row_bound=row_bound)
+    # ū for every environment or none: one without it (or missing) cannot be read as ū = 0
+    u_bar = np.full((len(ests), np.asarray(lagged[0].input_state).shape[-1]), np.nan)
+    for i, e in enumerate(ests):
+        if e is not None and e.input_state is not None:
+            u_bar[i] = np.asarray(e.input_state, dtype=np.float64)
+    return DisturbanceEstimate(
+        t_ns=t, d_hat=d, bound=gamma, input_state=u_bar, input_gain=lagged[0].input_gain, row_bound=row_bound
+    )

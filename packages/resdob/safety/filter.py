@@ -56,7 +56,7 @@ from resdob.core import (
 from resdob.safety.barriers import SpecBatch, barrier_terms, pack_specs, spec_kinds
 from resdob.safety.circulation import circulate
 from resdob.safety.config import FilterConfig, SolverName
-from resdob.safety.disturbance import resolve_disturbance, stack_estimates
+from resdob.safety.disturbance import resolve_disturbance, resolve_input_lag, resolve_row_bound, stack_estimates
 from resdob.safety.fused import FusedStep
 from resdob.safety.hocbf import (
     Rows,
@@ -196,6 +196,46 @@ class CBFFilter:
             est = self.observer.estimate
         return resolve_disturbance(est, self._n, n_env)
 
+    def _row_bounds(self, est: DisturbanceEstimate | None, n_env: int) -> FloatArray | None:
+        """Per-row bounds ``(N, n)`` of the estimate in use (robust DOB filters only), else ``None``."""
+        if not (self.robust and self.config.use_dob):
+            return None
+        if est is None and self.observer is not None:
+            est = self.observer.estimate
+        return resolve_row_bound(est, self._n, n_env)
+
+    @staticmethod
+    def _margin(rows: Rows, gam: FloatArray, row_bound: FloatArray | None) -> FloatArray:
+        """``‖∂ψ/∂x‖₂·γ``, or ``Σ_i |∂ψ/∂x_i|·γ_i`` (Hölder) where per-row bounds apply: ``(N, K)``."""
+        margin = np.where(rows.grad_norm > 0, rows.grad_norm * gam[:, None], 0.0)
+        if row_bound is None or rows.grad is None:
+            return margin
+        use: np.ndarray = _ALL(np.isfinite(row_bound), axis=1)
+        if not use.any():
+            return margin
+        per_row = np.abs(rows.grad) @ np.where(use[:, None], row_bound, 0.0)[:, :, None]
+        return np.where(use[:, None], per_row[..., 0], margin)
+
+    def _lagged_rows(
+        self, a: FloatArray, b: FloatArray, est: DisturbanceEstimate | None, n_env: int
+    ) -> tuple[FloatArray, FloatArray, np.ndarray | None]:
+        """The rows ``a·ū⁺ ≥ b`` for the input at the end of the next period, ``ū⁺ = ū + β·(u − ū)``.
+
+        Only for an estimate that models the actuators' lag (DOB methods with
+        ``input_state``): the row becomes ``(β∘a)·u ≥ b − a·((1 − β)∘ū)``. Returns the
+        rows and the ``(N,)`` mask of environments whose ``ū`` is not finite (``None``:
+        no lag, rows unchanged).
+        """
+        if not self.config.use_dob:
+            return a, b, None
+        if est is None and self.observer is not None:
+            est = self.observer.estimate
+        lag = resolve_input_lag(est, self._m, n_env)
+        if lag is None:
+            return a, b, None
+        u_bar, beta, bad = lag
+        return a * beta, b - _rowdot(a, (1.0 - beta) * u_bar), bad
+
     def _symbolic_for(self, kind: str) -> SymbolicHOCBF:
         if kind not in self._symbolic:
             cfg = self.config
@@ -218,6 +258,8 @@ class CBFFilter:
         specs: SpecBatch,
         d_hat: FloatArray,
         spec_lists: Sequence[Sequence[SafetySpec]] | None = None,
+        *,
+        with_grad: bool = False,
     ) -> tuple[Rows, FloatArray, np.ndarray]:
         """Rows for sanitised states; returns ``(rows, h, finite_mask)``."""
         cfg = self.config
@@ -244,7 +286,7 @@ class CBFFilter:
         if m_order <= 2:
             out = output_terms(x, f_chain, jf, self._pidx, cfg.heading_index, cfg.lookahead)
             bt = barrier_terms(out.y, specs, self.robot_radius)
-            rows = analytic_rows(m_order, self.alphas, out, bt, f_last, g)
+            rows = analytic_rows(m_order, self.alphas, out, bt, f_last, g, with_grad=with_grad)
             h = bt.h
         else:
             rows, h = self._symbolic_rows(x, specs, spec_lists, f, f_chain, f_last, g)
@@ -273,6 +315,7 @@ class CBFFilter:
         norm = np.zeros((n_env, k))
         psi = np.zeros((n_env, k))
         h = np.zeros((n_env, k))
+        grads = np.zeros((n_env, k, self._n))
         f_nom = np.asarray(self.model.f(x), dtype=np.float64)
         o = specs.order
         for e in range(n_env):
@@ -284,10 +327,11 @@ class CBFFilter:
                 a[e, j] = grad @ g[e]
                 c[e, j] = grad @ f_last[e] + dt + self.alphas[-1] * psis[-1]
                 norm[e, j] = np.linalg.norm(grad)
+                grads[e, j] = grad
                 psi[e, j] = psis[-1]
                 h[e, j] = psis[0]
         del f
-        return Rows(a, c, norm, psi), h
+        return Rows(a, c, norm, psi, grads), h
 
     def constraints(self, x: FloatArray, context: SafetyContext) -> ConstraintSet:
         """The robust HOCBF rows at one state ``(n,)`` (leading axis of size 1).
@@ -299,13 +343,13 @@ class CBFFilter:
             raise InvalidInputError(f"CBFFilter.constraints: need a finite state of size {self._n}")
         specs = pack_specs([context.specs])
         d, gamma, _ = self._disturbance(context.disturbance, 1)
-        rows, h, _ = self._rows(xs, specs, d, [context.specs])
+        row_bound = self._row_bounds(context.disturbance, 1)
+        rows, h, _ = self._rows(xs, specs, d, [context.specs], with_grad=row_bound is not None)
         gam = self._effective_gamma(gamma)
-        b = np.where(rows.grad_norm > 0, rows.grad_norm * gam[:, None], 0.0) - rows.c
+        b = self._margin(rows, gam, row_bound) - rows.c
+        a, b, _ = self._lagged_rows(rows.a, b, context.disturbance, 1)
         o = specs.order
-        return ConstraintSet(
-            rows.a[:, o], b[:, o], h[:, o], rows.psi_last[:, o], rows.grad_norm[:, o], self.relative_degree
-        )
+        return ConstraintSet(a[:, o], b[:, o], h[:, o], rows.psi_last[:, o], rows.grad_norm[:, o], self.relative_degree)
 
     def _effective_gamma(self, gamma: FloatArray) -> FloatArray:
         if not (self.robust and self.config.use_dob):
@@ -388,19 +432,25 @@ class CBFFilter:
                 fallback_reason=self._reasons(fb, ~ok_x, ~ok_u, None, None, None) if any_bad_in else (None,) * n_env,
             )
         d, gamma, d_reason = self._disturbance(est, n_env)
-        rows, h, finite = self._rows(x, specs, d, spec_lists)
+        row_bound = self._row_bounds(est, n_env)
+        rows, h, finite = self._rows(x, specs, d, spec_lists, with_grad=row_bound is not None)
         if self.robust and cfg.use_dob:
             gam = np.where(np.isfinite(gamma), gamma, cfg.gamma_cap)
             # With no specs there is nothing for an unbounded disturbance to break.
             bad_gamma = ~np.isfinite(gam) & (k > 0)
-            b = rows.grad_norm * np.where(bad_gamma, 0.0, gam)[:, None] - rows.c
+            if row_bound is None:
+                b = rows.grad_norm * np.where(bad_gamma, 0.0, gam)[:, None] - rows.c
+            else:
+                b = self._margin(rows, np.where(bad_gamma, 0.0, gam), row_bound) - rows.c
             ok = ok_in & finite & ~bad_gamma
         else:
             bad_gamma = None
             b = -rows.c
             ok = ok_in & finite
+        a_use, b, bad_lag = self._lagged_rows(rows.a, b, est, n_env)
+        if bad_lag is not None:
+            ok = ok & ~bad_lag
         any_fb = not _ALL(ok)
-        a_use = rows.a
         if any_fb:
             a_use = np.where(ok[:, None, None], a_use, 0.0)
             b = np.where(ok[:, None] & np.isfinite(b), b, -1.0)
@@ -442,6 +492,9 @@ class CBFFilter:
             reasons = list(self._reasons(~ok, ~ok_x, ~ok_u, finite, bad_gamma, d_reason))
             for i in np.flatnonzero(stuck):
                 reasons[i] = "a violated barrier row that the input cannot change (non-uniform relative degree)"
+            if bad_lag is not None:
+                for i in np.flatnonzero(bad_lag):
+                    reasons[i] = reasons[i] or "non-finite lagged input ū in the disturbance estimate"
             fallback_reason: tuple[str | None, ...] = tuple(reasons)
         else:
             fallback_reason = (None,) * n_env

@@ -241,8 +241,8 @@ class FusedStep:
         est = context.disturbance
         if est is None and observer is not None:
             est = observer.estimate
-        if est is None or est.fault is not None:
-            return None
+        if est is None or est.fault is not None or est.input_state is not None or est.row_bound is not None:
+            return None  # the lag-aware rows and per-row margins are written on the reference path only
         d = est.d_hat
         if type(d) is not np.ndarray or d.dtype != np.float64:
             d = np.asarray(d, dtype=np.float64)

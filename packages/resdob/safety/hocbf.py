@@ -109,12 +109,14 @@ class Rows:
         c: ``∂ψ_{m−1}/∂x·F + ∂ψ_{m−1}/∂t + α_m ψ_{m−1}``, shape ``(N, K)``.
         grad_norm: ``‖∂ψ_{m−1}/∂x‖₂``, shape ``(N, K)`` (multiplies ``γ``).
         psi_last: ``ψ_{m−1}``, shape ``(N, K)``.
+        grad: ``∂ψ_{m−1}/∂x``, shape ``(N, K, n)``, when asked for (per-row disturbance bounds).
     """
 
     a: FloatArray
     c: FloatArray
     grad_norm: FloatArray
     psi_last: FloatArray
+    grad: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -181,6 +183,8 @@ def analytic_rows(
     bt: BarrierTerms,
     f_last: FloatArray,
     g_last: FloatArray,
+    *,
+    with_grad: bool = False,
 ) -> Rows:
     """Closed-form HOCBF rows for relative degree 1 or 2 (batched over ``N × K``).
 
@@ -199,6 +203,7 @@ def analytic_rows(
         f_last: Drift at the last level (``F_chain``, plus ``d̂`` if ``d̂`` is applied
             only there), ``(N, n)``.
         g_last: ``ĝ + Δg``, ``(N, n, m_u)``.
+        with_grad: Also return ``∂ψ_{m−1}/∂x`` itself (``(N, K, n)``; off on the hot path).
     """
     nx, ny, h = bt.nx, bt.ny, bt.h
     basis = out.basis
@@ -235,7 +240,7 @@ def analytic_rows(
     a = proj[..., 1:]
     gram = np.matmul(basis, basis.transpose(0, 2, 1))
     norm = np.sqrt(np.maximum(np.einsum("nki,nki->nk", np.matmul(qm, gram), qm), 0.0))
-    return Rows(a, c, norm, psi)
+    return Rows(a, c, norm, psi, np.matmul(qm, basis) if with_grad else None)
 
 
 class SymbolicHOCBF:

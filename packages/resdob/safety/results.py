@@ -17,7 +17,8 @@ class ConstraintSet:
 
     Attributes:
         a: ``(N, K, m)``.
-        b: ``(N, K)``: ``‖∂ψ_{m−1}/∂x‖·γ − (∂ψ_{m−1}/∂x·F + ∂ψ_{m−1}/∂t + α_m ψ_{m−1})``.
+        b: ``(N, K)``: ``‖∂ψ_{m−1}/∂x‖·γ − (∂ψ_{m−1}/∂x·F + ∂ψ_{m−1}/∂t + α_m ψ_{m−1})``, or with
+            per-row bounds ``Σ_i |∂ψ_{m−1}/∂x_i|·γ_i − (…)``; for ``ū⁺`` when the estimate models the lag.
         barriers: ``h`` per spec, ``(N, K)``.
         psi_last: ``ψ_{m−1}``, ``(N, K)``.
         grad_norm: ``‖∂ψ_{m−1}/∂x‖``, ``(N, K)``.

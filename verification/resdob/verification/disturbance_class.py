@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from resdob.core import DisturbanceEstimate, InvalidInputError, ResidualModel, option
+from resdob.methods import check_input_model
 
 __all__ = [
     "DRIVERS",
@@ -62,6 +63,16 @@ class ClassSettings:
     model_error_seed: int = option(0, help="seed of the error's signs (the sim's default)")
     wind_rate_rad_s: float = option(2 * math.pi * 5, help="wind direction rate (the paper's 5 Hz)")
     margin: float = option(1.25, help="factor on the measured θ and Λ")
+    input_lag_s: tuple[float, ...] | None = option(
+        None,
+        help="actuator lag τ̂ per control channel in the observer's and filter's model (closed_loop_errors); "
+        "None: the held command",
+    )
+    row_gamma: tuple[float, ...] | None = option(
+        None,
+        help="per-row bounds γ_i on the estimated rows the filter subtracts row by row (closed_loop_errors); "
+        "None: the Euclidean γ only",
+    )
     envs: int = option(64, help="plants per measurement batch")
     steps: int = option(250, help="control steps per measurement run")
     seed: int = option(0, help="seed of the drivers and wind phases")
@@ -73,6 +84,9 @@ class ClassSettings:
             raise InvalidInputError("ClassSettings: model_error in [0, 1) and at least one channel")
         if self.envs < 4 or self.steps < 10:
             raise InvalidInputError("ClassSettings: need envs ≥ 4 and steps ≥ 10")
+        check_input_model(
+            "ClassSettings", self.input_lag_s, self.row_gamma, self.dob_channels, names=("input_lag_s", "row_gamma")
+        )
 
 
 @dataclass(frozen=True)
@@ -262,6 +276,8 @@ class ClosedLoopErrors:
     """max ‖d̂‖ on the position rows (θ̂_p)."""
     layer_speed_min: float = math.inf
     """smallest ``v_x`` while a barrier is within the boundary layer ``h ≤ 0.2 m``."""
+    rows_max: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """max ``|d̂_i − d_i|`` per estimated row (the per-row bounds' claim)."""
 
 
 def closed_loop_errors(
@@ -284,7 +300,9 @@ def closed_loop_errors(
 
     Each robot starts 0.15–0.6 m from a disc obstacle, heading at it, so the
     filter intervenes and the boundary layer is reached; the RL command comes from ``driver``. ``d`` at a time in a hold
-    is ``ẋ − F − G·u`` with the command held then (so the jump counts).
+    is ``ẋ − F − G·u`` with the command held then (so the jump counts), or, with ``settings.input_lag_s``,
+    ``ẋ − F − G·ū`` with ``ū`` the lagged command the observer and filter then model
+    (:class:`resdob.estimation.LaggedInputObserver`).
     """
     from resdob.core import Circle
     from resdob.safety import CBFFilter, method_preset, pack_specs
@@ -308,13 +326,32 @@ def closed_loop_errors(
     rows = list(s.dob_channels)
     dt_ns = round(s.dt_s * 1e9)
     out, changed, min_h, v_max = [], 0, math.inf, 0.0
+    rows_max = np.zeros(len(rows))
+    row_bound = None
+    if s.row_gamma is not None:
+        row_bound = np.zeros(model.state_dim)
+        row_bound[rows] = s.row_gamma
     dh_hs = dh_p = 0.0
     layer_v = math.inf
+    lagged = s.input_lag_s is not None
+    if lagged:
+        from resdob.estimation import InputLag, LaggedInputObserver
+
+        assert s.input_lag_s is not None
+        obs = LaggedInputObserver(obs, InputLag(s.input_lag_s, s.dt_s), model.control_dim)
+        obs.reset(0, plant.state)
     for k in range(steps):
         x = plant.state
         est = obs.estimate
         d_hat = np.asarray(est.d_hat, dtype=np.float64)
-        estimate = DisturbanceEstimate(t_ns=k * dt_ns, d_hat=d_hat, bound=np.full(envs, gamma))
+        estimate = DisturbanceEstimate(
+            t_ns=k * dt_ns,
+            d_hat=d_hat,
+            bound=np.full(envs, gamma),
+            input_state=est.input_state,
+            input_gain=est.input_gain,
+            row_bound=row_bound,
+        )
         res = flt.filter_batch(x, drive(k, envs), specs, estimate)
         u = res.u
         changed += int(np.count_nonzero(np.any(np.abs(u - res.u_nominal) > 1e-6, axis=1)))
@@ -325,15 +362,21 @@ def closed_loop_errors(
         if k >= 2:
             dh_hs = max(dh_hs, float(np.max(np.linalg.norm(d_hat[:, 2:4], axis=1))))
             dh_p = max(dh_p, float(np.max(np.linalg.norm(d_hat[:, 0:2], axis=1))))
-        d0 = plant.state_derivative(u) - _believed(model, residual, x, u)
+        u_start = u_stop = u
+        if lagged:  # the model's input: ū now, and where the lag takes it by the end of the hold
+            u_start = np.asarray(est.input_state, dtype=np.float64)
+            u_stop = u_start + np.asarray(est.input_gain) * (u - u_start)
+        d0 = plant.state_derivative(u) - _believed(model, residual, x, u_start)
         x1 = plant.step(u, dt_ns)
         v_max = max(v_max, float(np.max(np.abs(x1[:, 3]))))
-        d1 = plant.state_derivative(u) - _believed(model, residual, x1, u)
+        d1 = plant.state_derivative(u) - _believed(model, residual, x1, u_stop)
         if k >= 2:
             e = [np.linalg.norm(d_hat[:, rows] - d[:, rows], axis=1) for d in (d0, d1)]
             out.append(np.maximum(e[0], e[1]))
+            for d in (d0, d1):
+                rows_max = np.maximum(rows_max, np.abs(d_hat[:, rows] - d[:, rows]).max(axis=0))
         obs.update((k + 1) * dt_ns, x1, u)
-    return ClosedLoopErrors(np.asarray(out), changed / (steps * envs), min_h, v_max, dh_hs, dh_p, layer_v)
+    return ClosedLoopErrors(np.asarray(out), changed / (steps * envs), min_h, v_max, dh_hs, dh_p, layer_v, rows_max)
 
 
 @dataclass(frozen=True)

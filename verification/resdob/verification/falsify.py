@@ -27,8 +27,17 @@ from typing import Any, Literal
 
 import numpy as np
 
-from resdob.core import Circle, HalfPlane, InvalidInputError, SafetyContext, SafetySpec, option
-from resdob.methods import SafetyOptions
+from resdob.core import (
+    Circle,
+    HalfPlane,
+    InvalidInputError,
+    SafetyContext,
+    SafetySpec,
+    config_from_dict,
+    config_to_dict,
+    option,
+)
+from resdob.methods import SafetyOptions, check_input_model
 
 FilterMode = Literal["robust", "dob-no-margin", "nominal"]
 """``robust``: DOB-CBF with ``d̂`` and the ``‖∂ψ/∂x‖·γ`` margin (the certified filter);
@@ -63,7 +72,17 @@ class LoopSettings:
     dob_l_t: float = option(_SAFETY.dob_l_t, help="declared Lipschitz constant of d in time (for γ)")
     dob_theta: float = option(_SAFETY.dob_theta, help="declared bound on ‖d‖ (for γ)")
     dob_gamma: float | None = option(_SAFETY.dob_gamma, help="γ the filter subtracts; None: γ(T) from θ and l_t")
+    dob_input_lag_s: tuple[float, ...] | None = option(
+        _SAFETY.dob_input_lag_s, help="actuator lag τ̂ per control channel in the observer's and filter's model, s"
+    )
+    dob_row_gamma: tuple[float, ...] | None = option(
+        _SAFETY.dob_row_gamma, help="per-row bounds γ_i on the estimated rows (None: the Euclidean γ only)"
+    )
     gamma_cap: float = option(_SAFETY.gamma_cap, help="γ used before the observer has converged")
+    circulation: bool = option(
+        _SAFETY.circulation, help="the deadlock escape in the QP's reference, as training and the car run it"
+    )
+    circulation_walls: bool = option(_SAFETY.circulation_walls, help="car-like robots: the escape covers walls too")
     exit_tol: float = option(1e-3, help="an exit is a barrier value below −exit_tol (m)")
 
     def __post_init__(self) -> None:
@@ -73,6 +92,7 @@ class LoopSettings:
             raise InvalidInputError("LoopSettings: invalid observer constants")
         if self.dob_gamma is not None and not (math.isfinite(self.dob_gamma) and self.dob_gamma >= 0):
             raise InvalidInputError("LoopSettings: dob_gamma must be finite and ≥ 0")
+        check_input_model("LoopSettings", self.dob_input_lag_s, self.dob_row_gamma, self.dob_channels)
 
 
 @dataclass(frozen=True)
@@ -193,9 +213,16 @@ def control_period_s(robot: str) -> float:
 
 def build_loop(case: FalsificationCase, settings: LoopSettings) -> tuple[Any, Any, Any, Any]:
     """``(plant, model, observer or None, filter)`` for ``case``."""
+    from resdob.core import DisturbanceObserver as ObserverProtocol
     from resdob.dynamics import PLANTS, ModelError, Wind
-    from resdob.estimation import DisturbanceAssumptions, DisturbanceObserver
-    from resdob.safety import CBFFilter, method_preset
+    from resdob.estimation import (
+        DisturbanceAssumptions,
+        DisturbanceObserver,
+        InputLag,
+        LaggedInputObserver,
+        RowBoundObserver,
+    )
+    from resdob.safety import CBFFilter, CirculationConfig, method_preset
 
     model = nominal_model(case.robot)
     if case.model_error > 0:
@@ -203,7 +230,7 @@ def build_loop(case: FalsificationCase, settings: LoopSettings) -> tuple[Any, An
     wind = Wind(magnitude=case.wind[0], rate_rad_s=case.wind[1], phase_rad=case.wind[2])
     plant = PLANTS[case.robot](wind=wind)
     n = model.state_dim
-    observer = None
+    observer: ObserverProtocol | None = None
     if case.mode != "nominal":
         observer = DisturbanceObserver(
             model,
@@ -214,8 +241,23 @@ def build_loop(case: FalsificationCase, settings: LoopSettings) -> tuple[Any, An
             ),
             mask=[i in settings.dob_channels for i in range(n)],
         )
+        if settings.dob_row_gamma is not None:
+            rows = np.zeros(n)
+            rows[list(settings.dob_channels)] = settings.dob_row_gamma
+            observer = RowBoundObserver(observer, rows)
+        if settings.dob_input_lag_s is not None:
+            observer = LaggedInputObserver(observer, InputLag(settings.dob_input_lag_s, case.dt_s), model.control_dim)
     preset = "cbf" if case.mode == "nominal" else "dob-cbf"
-    cfg = method_preset(preset, alphas=tuple(settings.alphas), gamma_cap=settings.gamma_cap)
+    # The ablations (robust term or margin removed) run the constraint alone: the deadlock
+    # escape replaces the adversary's push by a turn away, which would hide what the removed
+    # term does. The full filter runs as configured.
+    escape = settings.circulation and case.mode == "robust"
+    cfg = method_preset(
+        preset,
+        alphas=tuple(settings.alphas),
+        gamma_cap=settings.gamma_cap,
+        circulation=CirculationConfig(walls=settings.circulation_walls) if escape else None,
+    )
     flt = CBFFilter(
         model,
         robot_radius=robot_radius(case.robot),
@@ -277,10 +319,23 @@ def simulate(case: FalsificationCase, settings: LoopSettings | None = None, *, s
     return Outcome(min_h, exit_step, len(traj) - 1, infeasible, fallback, np.asarray(traj))
 
 
-def save_case(case: FalsificationCase, outcome: Outcome, directory: Path, *, name: str | None = None) -> Path:
-    """Write ``case`` (and what it did) as a replayable JSON file; returns its path."""
+def save_case(
+    case: FalsificationCase,
+    outcome: Outcome,
+    directory: Path,
+    *,
+    name: str | None = None,
+    settings: LoopSettings | None = None,
+) -> Path:
+    """Write ``case`` (and what it did) as a replayable JSON file; returns its path.
+
+    ``settings`` (the loop's filter and observer settings) are stored with it, so that
+    :func:`replay` re-runs the case as it was found, whatever the defaults are then.
+    """
     directory.mkdir(parents=True, exist_ok=True)
     payload = json.loads(case.to_json())
+    if settings is not None:
+        payload["_settings"] = config_to_dict(settings)
     payload["_outcome"] = {
         "min_barrier": outcome.min_barrier,
         "exit_step": outcome.exit_step,
@@ -297,12 +352,28 @@ def load_case(path: Path) -> FalsificationCase:
     """Read a case written by :func:`save_case` (the recorded outcome is ignored)."""
     data = json.loads(Path(path).read_text())
     data.pop("_outcome", None)
+    data.pop("_settings", None)
     return FalsificationCase.from_json(json.dumps(data))
 
 
+def load_case_settings(path: Path) -> LoopSettings | None:
+    """The loop settings a case was saved with (``None``: saved without them, i.e. the defaults of then).
+
+    Raises:
+        InvalidInputError: Settings that are not a valid :class:`LoopSettings`.
+    """
+    data = json.loads(Path(path).read_text())
+    stored = data.get("_settings") if isinstance(data, dict) else None
+    if stored is None:
+        return None
+    if not isinstance(stored, dict):
+        raise InvalidInputError(f"{path}: _settings must be an object, got {type(stored).__name__}")
+    return config_from_dict(LoopSettings, stored)
+
+
 def replay(path: Path, settings: LoopSettings | None = None) -> Outcome:
-    """Re-run a saved case."""
-    return simulate(load_case(path), settings)
+    """Re-run a saved case (with ``settings``, else the ones it was saved with, else the defaults)."""
+    return simulate(load_case(path), settings if settings is not None else load_case_settings(path))
 
 
 @dataclass(frozen=True)
@@ -394,7 +465,7 @@ def search(
         # how far out the found case goes when it is run to the end (the search stops at the exit)
         depth = simulate(found.case, settings, stop_on_exit=False).min_barrier
         if out_dir is not None:
-            path = str(save_case(found.case, found.outcome, out_dir))
+            path = str(save_case(found.case, found.outcome, out_dir, settings=settings))
     return SearchResult(
         robot=robot,
         mode=mode,

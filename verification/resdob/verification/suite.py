@@ -27,7 +27,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 
 from resdob.core import AnyArray, ControlBounds, InvalidInputError, as_state, option
-from resdob.methods import SafetyOptions
+from resdob.methods import MEASURED_CLASSES, SafetyOptions, check_input_model
 from resdob.verification.disturbance_class import PAPER_WIND as PAPER_WIND_MAGNITUDE
 from resdob.verification.dob_reachability import (
     DisturbanceClass,
@@ -70,6 +70,19 @@ class VerifySettings:
     sweep: bool = option(True, help="also sweep T and a in the DOB check")
     model_error: float = option(0.5, help="parameter error of the filter's model in the running system (paper: 50 %)")
     dob_gamma: float | None = option(_SAFETY.dob_gamma, help="the γ the filter subtracts; None: γ(T) from θ and l_t")
+    dob_input_lag_s: tuple[float, ...] | None = option(
+        _SAFETY.dob_input_lag_s,
+        help="actuator lag τ̂ per control channel in the observer's and filter's model, s (None: the held command)",
+    )
+    dob_row_gamma: tuple[float, ...] | None = option(
+        _SAFETY.dob_row_gamma, help="per-row bounds γ_i on the estimated rows (None: the Euclidean γ only)"
+    )
+    disturbance_class: Literal["declared", "measured"] = option(
+        _SAFETY.disturbance_class,
+        help="declared: held command and γ(T); measured: the robot's measured class (lag + per-row bounds)",
+    )
+    circulation: bool = option(_SAFETY.circulation, help="the deadlock escape in the QP's reference (falsifier)")
+    circulation_walls: bool = option(_SAFETY.circulation_walls, help="car-like robots: the escape covers walls too")
     claim: Literal["system", "declared"] = option(
         "system",
         help="system: every claim must cover the running system (else not covered, exit 1); "
@@ -87,8 +100,21 @@ class VerifySettings:
             raise InvalidInputError("VerifySettings: model_error must be in [0, 1)")
         if self.dob_gamma is not None and not (math.isfinite(self.dob_gamma) and self.dob_gamma >= 0):
             raise InvalidInputError("VerifySettings: dob_gamma must be finite and ≥ 0")
+        check_input_model("VerifySettings", self.dob_input_lag_s, self.dob_row_gamma, self.dob_channels)
         if self.claim not in ("system", "declared"):
             raise InvalidInputError(f"VerifySettings: claim must be 'system' or 'declared', got {self.claim!r}")
+
+    def for_robot(self, robot: str) -> VerifySettings:
+        """These settings with a measured class written out for ``robot`` (explicit fields win)."""
+        if self.disturbance_class != "measured":
+            return self
+        mc = MEASURED_CLASSES[robot]
+        return dataclasses.replace(
+            self,
+            dob_input_lag_s=self.dob_input_lag_s if self.dob_input_lag_s is not None else mc.input_lag_s,
+            dob_row_gamma=self.dob_row_gamma if self.dob_row_gamma is not None else mc.row_gamma,
+            dob_gamma=self.dob_gamma if self.dob_gamma is not None else mc.gamma,
+        )
 
     def loop(self) -> LoopSettings:
         """The closed-loop settings of the falsifier."""
@@ -99,7 +125,11 @@ class VerifySettings:
             dob_l_t=self.dob_l_t,
             dob_theta=self.dob_theta,
             dob_gamma=self.dob_gamma,
+            dob_input_lag_s=self.dob_input_lag_s,
+            dob_row_gamma=self.dob_row_gamma,
             gamma_cap=self.gamma_cap,
+            circulation=self.circulation,
+            circulation_walls=self.circulation_walls,
         )
 
 
@@ -285,14 +315,21 @@ def _class_settings(s: VerifySettings, robot: str) -> Any:
         dob_channels=tuple(s.dob_channels),
         dt_s=s.dob_period_steps * control_period_s(robot),
         model_error=s.model_error,
+        input_lag_s=s.dob_input_lag_s,
+        row_gamma=s.dob_row_gamma,
         envs=16,
         steps=150,
         seed=s.seed,
     )
 
 
-@functools.lru_cache(maxsize=16)
 def running_system(robot: str, s: VerifySettings) -> dict[str, float]:
+    """:func:`_running_system` with ``s`` written out for ``robot`` (its measured class, if chosen)."""
+    return _running_system(robot, s.for_robot(robot))
+
+
+@functools.lru_cache(maxsize=16)
+def _running_system(robot: str, s: VerifySettings) -> dict[str, float]:
     """What the configured system does in closed loop with the paper's disturbances (cached per settings).
 
     The filter (dob-cbf preset, the configured ``γ``) runs batches of the robot's
@@ -307,13 +344,25 @@ def running_system(robot: str, s: VerifySettings) -> dict[str, float]:
     cs = _class_settings(s, robot)
     gamma = gamma_at(s, robot)
     runs = [
-        closed_loop_errors(robot, gamma, settings=cs, driver=d, steps=250, envs=16, seed=s.seed + 101 + i)
+        closed_loop_errors(
+            robot,
+            gamma,
+            settings=cs,
+            driver=d,
+            steps=250,
+            envs=16,
+            seed=s.seed + 101 + i,
+            alphas=(float(s.alphas[0]), float(s.alphas[1])),
+        )
         for i, d in enumerate(("vertex", "uniform"))
     ]
     derived = derive_disturbance_class(robot, settings=cs)
+    rows_max = np.max([r.rows_max for r in runs], axis=0)
+    per_row = {f"max |d̂ − d| row {c}": float(v) for c, v in zip(s.dob_channels, rows_max)}
     return {
         "filter γ": gamma,
         "max ‖d̂ − d‖": max(float(r.errors.max()) for r in runs),
+        **per_row,
         "max ‖d̂‖ heading/speed rows": max(r.d_hat_heading_speed for r in runs),
         "max ‖d̂‖ position rows": max(r.d_hat_position for r in runs),
         "min v_x in the boundary layer": min(r.layer_speed_min for r in runs),
@@ -341,8 +390,19 @@ def plant_disturbance_audit(robot: str, s: VerifySettings) -> CheckRecord:
     only for the declared Lipschitz class, which the reachability above checks).
     """
     t0 = time.perf_counter()
+    s = s.for_robot(robot)
     m = running_system(robot, s)
     holds = m["max ‖d̂ − d‖"] <= m["filter γ"]
+    row_note = ""
+    if s.dob_row_gamma is not None:
+        # the filter subtracts the rows' bounds once converged: that is the claim to check
+        over = [
+            f"row {c} {m[f'max |d̂ − d| row {c}']:.3g} > {g:.3g}"
+            for c, g in zip(s.dob_channels, s.dob_row_gamma)
+            if m[f"max |d̂ − d| row {c}"] > g
+        ]
+        holds = not over
+        row_note = "; per-row bounds " + (", ".join(over) if over else "hold on every row")
     derived_holds = m["max ‖d̂ − d‖"] <= m["derived γ"]
     passed = holds or s.claim == "declared"
     verdict = "covered" if holds else "NOT COVERED" + (" (claim narrowed to the declared class)" if passed else "")
@@ -352,14 +412,19 @@ def plant_disturbance_audit(robot: str, s: VerifySettings) -> CheckRecord:
         passed=bool(passed),
         result=(
             f"{verdict}: closed-loop max ‖d̂ − d‖ {m['max ‖d̂ − d‖']:.3g} vs the filter's γ {m['filter γ']:.3g}; "
-            f"derived held-input class γ {m['derived γ']:.3g} ({'holds' if derived_holds else 'VIOLATED'})"
+            f"derived held-input class γ {m['derived γ']:.3g} ({'holds' if derived_holds else 'VIOLATED'})" + row_note
         ),
         expected="‖d̂ − d‖ ≤ the filter's γ at every step of the running system",
         assumptions=(
             f"filter: dob-cbf, α = {tuple(s.alphas)}, γ = {m['filter γ']:.4g}; its model has "
             f"{s.model_error:.0%} parameter error; wind {PAPER_WIND_MAGNITUDE[robot]} m/s² turning at 5 Hz",
             "2 × 16 plants × 5 s beside an obstacle, RL commands: a random box vertex / uniform, every step",
-            "d = ẋ_plant − f̂(x) − ĝ(x)·u with the command held at that time (jumps at command changes count)",
+            (
+                "d = ẋ_plant − f̂(x) − ĝ(x)·u with the command held at that time (jumps at command changes count)"
+                if s.dob_input_lag_s is None
+                else f"d = ẋ_plant − f̂(x) − ĝ(x)·ū with ū the command through the modelled lag τ̂ = "
+                f"{tuple(s.dob_input_lag_s)} s (the observer's and filter's input model)"
+            ),
             "derived class: θ, Λ measured × 1.25 over four drivers, J analytic (resdob.estimation.input_jump_bound)",
         ),
         solver="simulation",
@@ -657,11 +722,18 @@ def cbf_validity_checks(robots: tuple[str, ...], s: VerifySettings, cfg: SosConf
 
 
 def invariance_checks(robots: tuple[str, ...], s: VerifySettings, out_dir: Path | None) -> list[CheckRecord]:
-    """Falsify forward invariance: robust filter (expect no exit), robust term removed (car: expect an exit)."""
+    """Falsify forward invariance: robust filter (expect no exit), robust term removed (expect an exit).
+
+    The robust filter runs as configured, the deadlock escape included. The ablations
+    (robust term or margin removed) run the constraint alone, without the escape
+    (:func:`~resdob.verification.falsify.build_loop`): the escape replaces the
+    adversary's action by a turn away near an obstacle, so with it an exit would not
+    show whether the constraint is needed (it never does, measured).
+    """
     _check_robots(robots)
     records = []
-    loop = s.loop()
     for robot in robots:
+        loop = s.for_robot(robot).loop()
         # robust: no exit expected; nominal (robust term removed): the search must find one;
         # d̂ without the margin: reported, no expectation (exits are marginal)
         modes = [("robust", False, True), ("nominal", True, True), ("dob-no-margin", False, False)]
@@ -697,7 +769,8 @@ def invariance_checks(robots: tuple[str, ...], s: VerifySettings, out_dir: Path 
                         *res.assumptions,
                         f"plant: resdob.dynamics {robot} plant; filter: resdob.safety.CBFFilter "
                         f"({'cbf' if mode == 'nominal' else 'dob-cbf'} preset, robust={mode == 'robust'}, "
-                        f"α = {tuple(loop.alphas)}); "
+                        f"α = {tuple(loop.alphas)}, deadlock escape "
+                        f"{'on' if mode == 'robust' and loop.circulation else 'off'}); "
                         f"observer: resdob.estimation.DisturbanceObserver (a = {loop.dob_a}, T = one step)",
                         f"{s.steps} steps of {control_period_s(robot):g} s per case; exit: h < −{loop.exit_tol} m",
                     ),
@@ -717,12 +790,20 @@ def falsifier_power(robot: str, s: VerifySettings) -> CheckRecord:
     No hand-made case and no shrinking: every case is a random member of the class
     (the paper's wind at full strength, turning at a log-uniform rate up to 5 Hz; 50 % model
     error; starting on ``ψ₁ = 0``), run to the end.
-    Passes when the full filter never exits; the count with the robust term removed is
-    the falsifier's power, reported (``details``) and in ``verify --json``.
+    Passes when the full filter, as configured (deadlock escape included), never exits;
+    the count with the robust term removed is the falsifier's power, reported
+    (``details``) and in ``verify --json``. Power and the constraint-alone count run
+    without the escape (see :func:`invariance_checks`).
     """
-    loop = s.loop()
+    loop = s.for_robot(robot).loop()
+    bare = dataclasses.replace(loop, circulation=False)
     nom = count_exits(robot, "nominal", cases=s.examples, seed=s.seed, settings=loop, steps=s.steps)
     rob = count_exits(robot, "robust", cases=s.examples, seed=s.seed, settings=loop, steps=s.steps)
+    alone = (
+        count_exits(robot, "robust", cases=s.examples, seed=s.seed, settings=bare, steps=s.steps)
+        if loop.circulation
+        else rob
+    )
     majority = nom.exits * 2 > nom.cases
     return CheckRecord(
         check="invariance",
@@ -732,15 +813,21 @@ def falsifier_power(robot: str, s: VerifySettings) -> CheckRecord:
             f"robust term removed: exits in {nom.exits} of {nom.cases} cases"
             f"{'' if majority else ' (not a majority: a weak falsifier)'}; "
             f"full filter: {rob.exits} of {rob.cases} (min h {rob.worst_min_barrier:.4g} m)"
+            + (
+                f"; the constraint alone, no deadlock escape: {alone.exits} of {alone.cases}"
+                if loop.circulation
+                else ""
+            )
         ),
         expected="no exit with the full filter (and exits in most cases without the robust term)",
         assumptions=nom.assumptions,
         solver="hypothesis (generate only) + closed-loop simulation",
         certificate_degree=None,
-        time_s=nom.time_s + rob.time_s,
+        time_s=nom.time_s + rob.time_s + (alone.time_s if loop.circulation else 0.0),
         details={
             "exits_without_robust_term": nom.exits,
             "exits_with_full_filter": rob.exits,
+            "exits_constraint_alone": alone.exits,
             "cases": nom.cases,
             "min_h_without_robust_term": nom.worst_min_barrier,
             "min_h_full_filter": rob.worst_min_barrier,
@@ -757,6 +844,7 @@ _MODE_NAMES = {
 
 def gamma_at(s: VerifySettings, robot: str) -> float:
     """The γ the filter subtracts for ``robot``: ``dob_gamma`` if set, else γ(T) from the declared θ and l_t."""
+    s = s.for_robot(robot)
     if s.dob_gamma is not None:
         return float(s.dob_gamma)
     T = s.dob_period_steps * control_period_s(robot)

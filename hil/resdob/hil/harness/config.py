@@ -21,6 +21,7 @@ from resdob.core import (
     option,
     seconds_to_ns,
 )
+from resdob.estimation import InputLag
 from resdob.firmware_bridge import DriveCommand
 from resdob.hil.agent import OnCarAgent
 from resdob.hil.limits import check_range
@@ -112,6 +113,8 @@ class Method:
         name: Method name for logs.
         agent: A learnt policy (:class:`~resdob.hil.agent.OnCarAgent`) that replaces ``policy``
             and may train on the car, or ``None``.
+        input_lag: The actuators' lag the observer and filter model, or ``None`` (the held
+            command); the on-car residual then learns from the lagged input too.
     """
 
     policy: Policy
@@ -124,3 +127,4 @@ class Method:
     command: Callable[[FloatArray], DriveCommand] = field(default=f110_command)
     name: str = "custom"
     agent: OnCarAgent | None = None
+    input_lag: InputLag | None = None

@@ -153,7 +153,7 @@ class Harness:
         self._misses: deque[TimeNs] = deque(maxlen=min(self.config.deadline_budget + 1, 10 * int(self.config.rate_hz)))
         self._deadline_trip: str | None = None
         self.trainer = (
-            ResidualTrainer(method.residual, self.config.train_every, self.config.train_batch)
+            ResidualTrainer(method.residual, self.config.train_every, self.config.train_batch, method.input_lag)
             if method.residual is not None and self.config.train_every > 0
             else None
         )
@@ -482,6 +482,12 @@ class Harness:
             if not result.feasible:
                 self.stats.infeasible += 1
                 certified = False
+            elif m.input_lag is not None and not self._fresh_this_step:
+                # The lag model's ū advances only with an observer update: on a step without a fresh
+                # measurement it is a period behind, and the row for ū⁺ is not the car's (measured:
+                # hazard entries at 100 Hz with 50 Hz poses). Fail closed: brake, as for an infeasible QP.
+                self.stats.stale_input_model += 1
+                certified = False
             if result.intervened:
                 self.stats.interventions += 1
         else:
@@ -497,7 +503,12 @@ class Harness:
         elif not certified:
             assert result is not None
             self.stats.uncertified += 1
-            self._event(t, "uncertified", f"filter infeasible (slack {result.slack:.3g}): braking", events)
+            why = (
+                f"filter infeasible (slack {result.slack:.3g})"
+                if not result.feasible
+                else "no fresh measurement for the lag model's ū"
+            )
+            self._event(t, "uncertified", f"{why}: braking", events)
             sent, mode, applied = self._send(self._hold_frames(t, "braking")), "braking", np.zeros_like(u)
             self.stats.brake_steps += 1
         else:

@@ -29,7 +29,10 @@ class HarnessStats:
     filter_fallbacks: int = 0
     infeasible: int = 0
     uncertified: int = 0
-    """Periods the filter could not certify (infeasible QP): braked instead of sending its action."""
+    """Periods the filter could not certify (infeasible QP, or a stale lag model): braked instead of
+    sending its action."""
+    stale_input_model: int = 0
+    """Of those, periods without a fresh measurement while the observer models the actuators' lag."""
     dropped_frames: int = 0
     """Frames of a backlog discarded unread (the newest ``max_frames_per_cycle`` were handled)."""
     train_updates: int = 0
@@ -58,6 +61,7 @@ class HarnessStats:
             "telemetry_gaps": self.telemetry_gaps,
             "interventions": self.interventions,
             "filter_fallbacks": self.filter_fallbacks,
+            "stale_input_model": self.stale_input_model,
             "infeasible": self.infeasible,
             "uncertified": self.uncertified,
             "dropped_frames": self.dropped_frames,

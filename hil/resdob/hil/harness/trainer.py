@@ -7,6 +7,7 @@ from collections import deque
 import numpy as np
 
 from resdob.core import FloatArray, InvalidInputError, ResidualModel, TimeNs, TransitionBatch
+from resdob.estimation import InputLag
 
 
 class ResidualTrainer:
@@ -16,9 +17,13 @@ class ResidualTrainer:
     previous one forms a transition; every ``every`` transitions the residual
     takes one update on the last ``batch`` of them. Replay runs the same object
     on the logged measurements, so it reproduces the updates.
+
+    With ``input_lag`` (the method's observer and filter model the actuators' lag)
+    the transition's input is the hold's mean of the lagged command ``ū``, the
+    input the model saw, tracked here from 0 at the start and after :meth:`reset`.
     """
 
-    def __init__(self, residual: ResidualModel, every: int, batch: int) -> None:
+    def __init__(self, residual: ResidualModel, every: int, batch: int, input_lag: InputLag | None = None) -> None:
         if every < 1 or batch < 1:
             raise InvalidInputError("ResidualTrainer: every and batch must be ≥ 1")
         self.residual = residual
@@ -29,6 +34,8 @@ class ResidualTrainer:
         self._buffer: deque[tuple[FloatArray, FloatArray, FloatArray, float]] = deque(maxlen=batch)
         self._prev: tuple[TimeNs, FloatArray] | None = None
         self._count = 0
+        self.input_lag = input_lag
+        self._u_bar: FloatArray | None = None
 
     def would_update(self, t_ns: TimeNs, u_prev: FloatArray | None) -> bool:
         """Whether :meth:`observe` at ``t_ns`` would change the residual (replay batches around it)."""
@@ -40,7 +47,13 @@ class ResidualTrainer:
         prev, self._prev = self._prev, (t_ns, np.array(x, dtype=np.float64))
         if prev is None or u_prev is None or t_ns <= prev[0]:
             return None
-        self._buffer.append((prev[1], np.array(u_prev, dtype=np.float64), self._prev[1], (t_ns - prev[0]) / 1e9))
+        dt_s = (t_ns - prev[0]) / 1e9
+        u = np.array(u_prev, dtype=np.float64)
+        if self.input_lag is not None:
+            start = self._u_bar if self._u_bar is not None and self._u_bar.shape == u.shape else np.zeros_like(u)
+            u, end = self.input_lag.advance(start, u, dt_s)
+            self._u_bar = end if np.all(np.isfinite(end)) else None
+        self._buffer.append((prev[1], u, self._prev[1], dt_s))
         self._count += 1
         if self._count % self.every:
             return None
@@ -63,5 +76,6 @@ class ResidualTrainer:
         return loss
 
     def reset(self) -> None:
-        """Forget the previous measurement (after a gap)."""
+        """Forget the previous measurement (after a gap); a modelled ``ū`` restarts at 0."""
         self._prev = None
+        self._u_bar = None

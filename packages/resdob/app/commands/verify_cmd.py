@@ -80,6 +80,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         dob_l_t=app.dob_l_t,
         dob_theta=app.dob_theta,
         dob_gamma=app.dob_gamma,
+        dob_input_lag_s=app.dob_input_lag_s,
+        dob_row_gamma=app.dob_row_gamma,
+        disturbance_class=app.disturbance_class,
+        circulation=app.circulation,
+        circulation_walls=app.circulation_walls,
         gamma_cap=app.gamma_cap,
         examples=args.examples or VerifySettings().examples,
         seed=args.seed,
@@ -90,8 +95,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         meta={
             "robots": ", ".join(robots),
             "settings": f"α = {s.alphas}, a = {s.dob_a}, T = {s.dob_period_steps} step(s), l_t = {s.dob_l_t}, "
-            f"θ = {s.dob_theta}, rows {s.dob_channels} (--safety-* options)",
-            "γ(T) per robot": ", ".join(f"{r} {gamma_at(s, r):.4g}" for r in robots),
+            f"θ = {s.dob_theta}, rows {s.dob_channels}, disturbance class {s.disturbance_class}, "
+            f"input lag {s.dob_input_lag_s}, row bounds {s.dob_row_gamma}, deadlock escape "
+            f"{'on' if s.circulation else 'off'} (--safety-* options)",
+            "γ the filter subtracts per robot": ", ".join(f"{r} {gamma_at(s, r):.4g}" for r in robots),
         }
     )
     t0 = time.perf_counter()
@@ -134,13 +141,14 @@ def _replay(check: str, path: Path) -> dict[str, Any]:
     """Re-run one saved falsification case and print what it does."""
     from resdob.core import InvalidInputError
     from resdob.verification import load_case, simulate
+    from resdob.verification.falsify import load_case_settings
 
     if check != "invariance":
         raise InvalidInputError("--replay goes with the 'invariance' check")
     if not path.is_file():
         raise InvalidInputError(f"--replay: no such case file {path}")
     case = load_case(path)
-    out = simulate(case, stop_on_exit=False)
+    out = simulate(case, load_case_settings(path), stop_on_exit=False)
     print(
         f"replay {path}: {case.robot} · {case.mode} · {out.steps_run} steps · min h {out.min_barrier:.4g} m · "
         f"{'EXIT at step ' + str(out.exit_step) if out.exited else 'no exit'} · {out.infeasible_steps} infeasible steps"
