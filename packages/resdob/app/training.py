@@ -360,7 +360,6 @@ class Trainer:
         self.model: ControlAffineModel = meta.nominal_model
         self.dt_s = meta.dt_s
         self.dt_ns = seconds_to_ns(meta.dt_s)
-        self.gamma_cap = cfg.safety.gamma_cap  # the γ the filter uses before the observer converges
         self.obs_dim = meta.obs_dim
         self.act_dim = self.model.control_dim
         self.amap = ActionMap(self.model)
@@ -493,7 +492,7 @@ class Trainer:
                     if row_bound is not None and math.isfinite(b):
                         dob_over.append(bool(np.any(np.abs(err) > row_bound[i, ch])))
                     else:
-                        dob_over.append(dob_errors[-1] > (b if math.isfinite(b) else self.gamma_cap))
+                        dob_over.append(dob_errors[-1] > (b if math.isfinite(b) else self.cfg.safety.gamma_cap))
         stored = action.action.copy()
         stored[intervened] = self.amap.to_policy(u[intervened])
         res = self.envs.step(u)

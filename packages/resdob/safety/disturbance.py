@@ -19,6 +19,20 @@ _ALL = np.logical_and.reduce
 _ANY = np.logical_or.reduce
 
 
+def _per_env(value: FloatArray, n_env: int, width: int, what: str) -> FloatArray:
+    """``value`` as ``(N, width)``: one row per environment, or one ``(width,)`` row for all of them.
+
+    Raises:
+        InvalidInputError: Any other shape.
+    """
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape == (n_env, width):
+        return arr
+    if arr.shape != (width,):
+        raise InvalidInputError(f"CBFFilter: {what} shape {arr.shape} does not fit {n_env} × {width}")
+    return np.broadcast_to(arr, (n_env, width))
+
+
 def resolve_disturbance(
     est: DisturbanceEstimate | None, n: int, n_env: int
 ) -> tuple[FloatArray, FloatArray, str | None]:
@@ -36,12 +50,8 @@ def resolve_disturbance(
         mask = None if est.faulted is None else np.asarray(est.faulted, dtype=bool)
         if mask is None or mask.shape != (n_env,) or _ALL(mask):
             return np.zeros((n_env, n)), np.full(n_env, np.inf), f"observer fault: {est.fault}"
-    d = np.asarray(est.d_hat, dtype=np.float64)
+    d = _per_env(est.d_hat, n_env, n, "d_hat")
     gamma = np.asarray(est.bound, dtype=np.float64)
-    if d.shape != (n_env, n):
-        if d.shape != (n,):
-            raise InvalidInputError(f"CBFFilter: d_hat shape {d.shape} does not fit {n_env} × {n}")
-        d = d[None, :]
     if gamma.shape != (n_env,):
         if gamma.ndim != 0:
             raise InvalidInputError(f"CBFFilter: bound shape {gamma.shape} does not fit {n_env} environments")
@@ -49,7 +59,7 @@ def resolve_disturbance(
     if mask is not None:
         # Only the environments the observer reset are faulted: they get d̂ = 0 and γ = inf
         # (the most conservative margin), the healthy ones keep their estimates.
-        d = np.where(mask[:, None], 0.0, np.broadcast_to(d, (n_env, n)))
+        d = np.where(mask[:, None], 0.0, d)
         gamma = np.where(mask, np.inf, gamma)
     bad = ~_ALL(np.isfinite(d), axis=1) | np.isnan(gamma) | (gamma < 0)
     if _ANY(bad):
@@ -58,8 +68,6 @@ def resolve_disturbance(
         return d, gamma, "non-finite disturbance estimate"
     if mask is not None:
         return d, gamma, f"observer fault: {est.fault}"
-    if d.shape[0] != n_env:
-        d = np.broadcast_to(d, (n_env, n))
     return d, gamma, None
 
 
@@ -75,11 +83,7 @@ def resolve_input_lag(
     """
     if est is None or est.input_state is None:
         return None
-    u_bar = np.asarray(est.input_state, dtype=np.float64)
-    if u_bar.shape != (n_env, m):
-        if u_bar.shape != (m,):
-            raise InvalidInputError(f"CBFFilter: input_state shape {u_bar.shape} does not fit {n_env} × {m}")
-        u_bar = np.broadcast_to(u_bar, (n_env, m))
+    u_bar = _per_env(est.input_state, n_env, m, "input_state")
     if est.input_gain is None:
         raise InvalidInputError("CBFFilter: an estimate with input_state needs input_gain")
     beta = np.asarray(est.input_gain, dtype=np.float64)
@@ -100,11 +104,7 @@ def resolve_row_bound(est: DisturbanceEstimate | None, n: int, n_env: int) -> Fl
     """
     if est is None or est.row_bound is None:
         return None
-    rb = np.asarray(est.row_bound, dtype=np.float64)
-    if rb.shape != (n_env, n):
-        if rb.shape != (n,):
-            raise InvalidInputError(f"CBFFilter: row_bound shape {rb.shape} does not fit {n_env} × {n}")
-        rb = np.broadcast_to(rb, (n_env, n))
+    rb = _per_env(est.row_bound, n_env, n, "row_bound")
     gamma = np.broadcast_to(np.asarray(est.bound, dtype=np.float64), (n_env,))
     use = np.isfinite(gamma) & _ALL(np.isfinite(rb) & (rb >= 0), axis=1)
     if est.fault is not None:

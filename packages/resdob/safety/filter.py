@@ -188,20 +188,22 @@ class CBFFilter:
         self._pack_cache = (specs, packed)
         return packed
 
+    def _in_use(self, est: DisturbanceEstimate | None) -> DisturbanceEstimate | None:
+        """The estimate the step uses: the given one, else the observer's (read once per step)."""
+        if est is None and self.config.use_dob and self.observer is not None:
+            return self.observer.estimate
+        return est
+
     def _disturbance(self, est: DisturbanceEstimate | None, n_env: int) -> tuple[FloatArray, FloatArray, str | None]:
-        """``(d̂ (N, n), γ (N,), reason)`` following the documented precedence."""
+        """``(d̂ (N, n), γ (N,), reason)`` of the estimate in use (:meth:`_in_use`), the documented way."""
         if not self.config.use_dob:
             return np.zeros((n_env, self._n)), np.zeros(n_env), None
-        if est is None and self.observer is not None:
-            est = self.observer.estimate
         return resolve_disturbance(est, self._n, n_env)
 
     def _row_bounds(self, est: DisturbanceEstimate | None, n_env: int) -> FloatArray | None:
         """Per-row bounds ``(N, n)`` of the estimate in use (robust DOB filters only), else ``None``."""
         if not (self.robust and self.config.use_dob):
             return None
-        if est is None and self.observer is not None:
-            est = self.observer.estimate
         return resolve_row_bound(est, self._n, n_env)
 
     @staticmethod
@@ -228,8 +230,6 @@ class CBFFilter:
         """
         if not self.config.use_dob:
             return a, b, None
-        if est is None and self.observer is not None:
-            est = self.observer.estimate
         lag = resolve_input_lag(est, self._m, n_env)
         if lag is None:
             return a, b, None
@@ -342,12 +342,13 @@ class CBFFilter:
         if xs.shape[1] != self._n or not np.isfinite(xs).all():
             raise InvalidInputError(f"CBFFilter.constraints: need a finite state of size {self._n}")
         specs = pack_specs([context.specs])
-        d, gamma, _ = self._disturbance(context.disturbance, 1)
-        row_bound = self._row_bounds(context.disturbance, 1)
+        est = self._in_use(context.disturbance)
+        d, gamma, _ = self._disturbance(est, 1)
+        row_bound = self._row_bounds(est, 1)
         rows, h, _ = self._rows(xs, specs, d, [context.specs], with_grad=row_bound is not None)
         gam = self._effective_gamma(gamma)
         b = self._margin(rows, gam, row_bound) - rows.c
-        a, b, _ = self._lagged_rows(rows.a, b, context.disturbance, 1)
+        a, b, _ = self._lagged_rows(rows.a, b, est, 1)
         o = specs.order
         return ConstraintSet(a[:, o], b[:, o], h[:, o], rows.psi_last[:, o], rows.grad_norm[:, o], self.relative_degree)
 
@@ -431,6 +432,7 @@ class CBFFilter:
                 fallback=fb,
                 fallback_reason=self._reasons(fb, ~ok_x, ~ok_u, None, None, None) if any_bad_in else (None,) * n_env,
             )
+        est = self._in_use(est)
         d, gamma, d_reason = self._disturbance(est, n_env)
         row_bound = self._row_bounds(est, n_env)
         rows, h, finite = self._rows(x, specs, d, spec_lists, with_grad=row_bound is not None)
